@@ -1,0 +1,1 @@
+"""lhd_taichi: the coupled loader world, sensors, environments and the `lhd` command line."""

@@ -1,0 +1,64 @@
+"""The shared config loader and drift geometry."""
+from dataclasses import dataclass, field
+
+import numpy as np
+import pytest
+
+from lhd_common import ConfigError, DriftGeometry, load_config, load_drift
+
+
+def test_drift_loads_from_configs_and_matches_paper():
+    d = load_drift()
+    assert d.width == 9.0 and d.height == 4.5
+    # the roof arc passes through the wall tops and the crown
+    assert np.isclose(d.roof_z(0.0), d.height)
+    assert np.isclose(d.roof_z(d.half_width), d.wall_height)
+    assert d.contains(1.0, 0.0, 4.4) and not d.contains(1.0, 4.4, 4.4)
+    assert not d.contains(1.0, 4.6, 1.0) and not d.contains(1.0, 0.0, -0.1)
+
+
+def test_drift_mesh_normals_point_inwards():
+    d = load_drift()
+    v, t = d.mesh(n_arc=8)
+    n = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
+    centroids = v[t].mean(axis=1)
+    inner = np.array([d.length / 2, 0.0, d.height / 2])
+    # the inward direction from a wall towards the centre line
+    to_inside = inner - centroids
+    to_inside[:, 0] = np.where(centroids[:, 0] >= d.length - 1e-9, to_inside[:, 0], 0.0)
+    assert np.all(np.einsum("ij,ij->i", n, to_inside) > 0)
+
+
+def test_unknown_key_is_named():
+    with pytest.raises(ConfigError, match="widht"):
+        load_drift({"widht": 9.0})
+
+
+def test_ill_typed_value_is_named():
+    with pytest.raises(ConfigError, match="width"):
+        load_drift({"width": "wide"})
+
+
+def test_impossible_value_is_a_clear_error():
+    with pytest.raises(ConfigError, match="wall_height"):
+        load_drift({"wall_height": 5.0})
+    with pytest.raises(ConfigError, match="finite"):
+        load_drift({"width": float("nan")})
+
+
+@dataclass
+class _Inner:
+    a: float = 1.0
+
+
+@dataclass
+class _Outer:
+    inner: _Inner = field(default_factory=_Inner)
+    names: list[str] = field(default_factory=lambda: ["x"])
+
+
+def test_nested_dataclass_and_overrides():
+    cfg = load_config(_Outer, {"inner": {"a": 2.5}}, overrides={"names": ["p", "q"]})
+    assert isinstance(cfg.inner, _Inner) and cfg.inner.a == 2.5 and cfg.names == ["p", "q"]
+    with pytest.raises(ConfigError, match="inner.b"):
+        load_config(_Outer, {"inner": {"b": 1.0}})
