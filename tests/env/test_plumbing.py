@@ -1,0 +1,114 @@
+"""Environment plumbing on the kinematic test double (fake_world.FakeWorld): spaces, lifecycle,
+info, the vector and rsl-rl adapters. The same checks on the coupled world are in test_coupled.py."""
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from fake_world import FakeWorld
+from lhd_taichi.alc import ALC
+from lhd_taichi.config import load_env_config
+from lhd_taichi.envs import MuckingEnv, MuckingPositionEnv
+from lhd_taichi.vector import MuckingVectorEnv, RslRlVecEnv
+
+
+def _env(**over):
+    cfg = load_env_config("env", over)
+    return MuckingEnv(cfg, world=FakeWorld(cfg))
+
+
+def test_check_env_mucking_fake():
+    check_env(_env(), skip_render_check=True)
+
+
+def test_check_env_position_fake():
+    cfg = load_env_config("env", {"max_duration": 2.0})
+    ma = MuckingEnv(cfg, world=FakeWorld(cfg))
+    check_env(MuckingPositionEnv(ALC(), ma_env=ma, episode_loadings=2), skip_render_check=True)
+
+
+def test_reset_options_and_errors():
+    env = _env()
+    obs, info = env.reset(seed=1, options={"target_y": 1.5, "pile_shape": "left_skewed", "density": 2800.0})
+    assert info["pile_shape"] == "left_skewed" and info["density"] == 2800.0 and env.target_y == 1.5
+    with pytest.raises(ValueError, match="target_y"):
+        env.reset(options={"target_y": 9.0})
+    with pytest.raises(ValueError, match="unknown reset option"):
+        env.reset(options={"targt_y": 0.0})
+    with pytest.raises(ValueError, match="pile_shape"):
+        env.reset(options={"pile_shape": "flat"})
+    with pytest.raises(ValueError, match="generation 1"):
+        env.reset(options={"generation": 1, "pile_shape": "convex"})
+    env.reset(options={"target_y": 0.0})
+    with pytest.raises(ValueError, match="4 values"):
+        env.step(np.zeros(3))
+
+
+def test_lifecycle_consecutive_loadings_generations_and_eval_density():
+    env = _env(max_duration=1.0, pile={"loadings_per_pile": 3, "generation_every": 2})
+    _, info = env.reset(seed=0, options={"pile_shape": "concave"})
+    d0 = info["density"]
+    assert 2500 <= d0 <= 2900 and 5 <= info["penetration_scaling"] <= 8
+    idx = []
+    for k in range(4):
+        if k:
+            _, info = env.reset()
+        idx.append(info["loading_index"])
+        while True:
+            _, _, term, trunc, inf = env.step(np.array([1.0, 0, 0, 0]))
+            if term or trunc:
+                break
+        assert trunc and inf["failure"] and inf["duration"] == pytest.approx(1.0)
+    assert idx == [0, 1, 2, 0]            # a new pile after 3 loadings
+    assert env.core.pool.available("concave") == [0, 1]  # generation 1 saved after 2 loadings
+    ev = _env(evaluation=True)
+    _, info = ev.reset(seed=3)
+    assert info["density"] == 2900.0
+
+
+def test_end_of_loading_info_and_reward_terms():
+    env = _env()
+    obs, _ = env.reset(seed=0, options={"target_y": 0.0})
+    alc = ALC().bind(env)
+    total = 0.0
+    for _ in range(env.cfg.max_steps):
+        obs, r, term, trunc, info = env.step(alc.act(obs))
+        for k in ("r_p", "r_l", "C", "W", "p_w", "reward_task", "reward_energy", "reward_bonus"):
+            assert k in info
+        assert r == pytest.approx(info["reward_task"] + info["reward_energy"] + info["reward_bonus"])
+        total += r
+        if term or trunc:
+            break
+    for k in ("mass", "duration", "energy", "position_error", "failure", "fill_fraction", "flatness"):
+        assert k in info
+    assert info["energy"] > 0 and info["duration"] > 0
+
+
+def test_vector_env_same_step_autoreset_and_rsl_rl():
+    cfg = load_env_config("env", {"max_duration": 0.5})
+    venv = MuckingVectorEnv(3, cfg, world=FakeWorld(cfg, n_envs=3), seed=0)
+    obs, _ = venv.reset(seed=0)
+    assert obs["depth"].shape == (3, 1, 36, 64) and obs["scalars"].shape == (3, 44)
+    for k in range(8):
+        obs, r, te, tr, info = venv.step(np.tile([0.5, 0, 0, 0], (3, 1)))
+    assert tr.all() and "final_obs" in info and info["_final_obs"].all()
+    assert info["final_info"]["failure"].all()
+    rsl = RslRlVecEnv(MuckingVectorEnv(2, cfg, world=FakeWorld(cfg, n_envs=2), seed=1))
+    from rsl_rl.env import VecEnv
+    import torch
+    assert isinstance(rsl, VecEnv)
+    td = rsl.get_observations()
+    assert td["depth"].shape == (2, 1, 36, 64) and td["policy"].shape == (2, 49)
+    for k in range(8):
+        td, rew, done, extras = rsl.step(torch.zeros(2, 4))
+    assert done.all() and extras["time_outs"].all()
+    assert extras["final_observations"]["scalars"].shape == (2, 44)
+    assert "/loading/mass" in extras["log"]
+    assert (rsl.episode_length_buf == 0).all()
+
+
+def test_hrl_contract_members():
+    env = _env()
+    env.unwrapped.reset_pile(pile_shape="convex", max_generation=0, seed=0)
+    img = env.unwrapped.position_observation()
+    assert img.shape == (1, 44, 84) and env.unwrapped.position_observation_space.contains(img)
+    assert env.unwrapped.target_y_range == (-2.5, 2.5)
