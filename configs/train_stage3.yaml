@@ -1,0 +1,20 @@
+# Stage 3 of the paper: MPA and MA trained together (controller A). Both start from their earlier stages:
+# the MA from stage 1's full checkpoint (actor and critics), the MPA from stage 2's.
+kind: options
+seed: 3
+out_dir: runs/stage3
+env: {id: lhd/Mucking-v0, kwargs: {}}
+total_loadings: 40000
+checkpoint_every: 100
+high_level: mpa
+train_ma: true
+train_mpa: true
+init_ma: runs/stage1/checkpoints/last.pt
+init_mpa: runs/stage2/checkpoints/last.pt
+ma: {preset: paper}
+mpa:
+  preset: paper
+  sac: {buffer_size: 100000, learning_starts: 256}
+  net: {image_fc: [128, 128, 128], vector_fc: [], trunk_fc: []}
+curriculum:
+  - {until_loadings: 0, loadings_per_pile: 20, max_generation: 2}

@@ -1,0 +1,85 @@
+"""Replay buffer: a ring of (obs, action, reward, next_obs, terminated) with images stored as uint8.
+
+`next_obs` is stored explicitly for every transition, so the true final observation of a truncated
+episode (time limit, the pile replaced after N loadings) is kept and bootstrapped from; `terminated`
+(the task's own end: the end state, a failure) is the only flag that stops bootstrapping.
+Sampling uses the buffer's own seeded numpy Generator, whose state is part of `state_dict()`.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from hrl.spaces import ObsCodec
+
+
+class ReplayBuffer:
+    def __init__(self, codec: ObsCodec, act_dim: int, capacity: int, seed: int = 0):
+        self.codec, self.act_dim, self.capacity = codec, act_dim, int(capacity)
+        self.obs = {k: np.zeros((self.capacity, *shape), dtype=dt) for k, (shape, dt) in codec.storage_specs().items()}
+        self.next_obs = {k: np.zeros_like(v) for k, v in self.obs.items()}
+        self.actions = np.zeros((self.capacity, act_dim), dtype=np.float32)
+        self.rewards = np.zeros((self.capacity, 1), dtype=np.float32)
+        self.terminated = np.zeros((self.capacity, 1), dtype=np.float32)
+        self.ptr = 0        # next slot to write
+        self.size = 0       # filled slots
+        self.added = 0      # transitions ever added
+        self.rng = np.random.default_rng(seed)
+
+    def __len__(self) -> int:
+        return self.size
+
+    def add(self, obs_codes: dict, action, reward: float, next_obs_codes: dict, terminated: bool) -> None:
+        i = self.ptr
+        for k in self.obs:
+            self.obs[k][i] = obs_codes[k]
+            self.next_obs[k][i] = next_obs_codes[k]
+        a = np.asarray(action, dtype=np.float32).reshape(-1)
+        if a.shape[0] != self.act_dim:
+            raise ValueError(f"action has {a.shape[0]} values, the buffer expects {self.act_dim}")
+        self.actions[i] = a
+        self.rewards[i, 0] = float(reward)
+        self.terminated[i, 0] = float(terminated)
+        self.ptr = (self.ptr + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+        self.added += 1
+
+    def sample(self, batch_size: int) -> dict:
+        if self.size == 0:
+            raise RuntimeError("cannot sample from an empty replay buffer")
+        idx = self.rng.integers(0, self.size, size=batch_size)
+        return {"obs": {k: v[idx] for k, v in self.obs.items()},
+                "next_obs": {k: v[idx] for k, v in self.next_obs.items()},
+                "actions": self.actions[idx], "rewards": self.rewards[idx], "terminated": self.terminated[idx]}
+
+    # ---- checkpointing ------------------------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        n = self.size
+        return {"capacity": self.capacity, "act_dim": self.act_dim, "ptr": self.ptr, "size": n, "added": self.added,
+                "obs": {k: v[:n].copy() for k, v in self.obs.items()},
+                "next_obs": {k: v[:n].copy() for k, v in self.next_obs.items()},
+                "actions": self.actions[:n].copy(), "rewards": self.rewards[:n].copy(),
+                "terminated": self.terminated[:n].copy(), "rng": self.rng.bit_generator.state}
+
+    def load_state_dict(self, d: dict) -> None:
+        if d["capacity"] != self.capacity or d["act_dim"] != self.act_dim:
+            raise ValueError(f"buffer checkpoint has capacity {d['capacity']} / act_dim {d['act_dim']}, "
+                             f"this buffer {self.capacity} / {self.act_dim}")
+        if set(d["obs"]) != set(self.obs):
+            raise ValueError(f"buffer checkpoint stores {sorted(d['obs'])}, this buffer {sorted(self.obs)}")
+        n = d["size"]
+        for k in self.obs:
+            self.obs[k][:n] = d["obs"][k]
+            self.next_obs[k][:n] = d["next_obs"][k]
+        self.actions[:n], self.rewards[:n], self.terminated[:n] = d["actions"], d["rewards"], d["terminated"]
+        self.ptr, self.size, self.added = d["ptr"], n, d["added"]
+        self.rng.bit_generator.state = d["rng"]
+
+
+def concat_batches(a: dict, b: dict) -> dict:
+    """Join two sampled batches (RLPD: half from the online buffer, half from the prior one)."""
+    out = {}
+    for key in ("obs", "next_obs"):
+        out[key] = {k: np.concatenate([a[key][k], b[key][k]]) for k in a[key]}
+    for key in ("actions", "rewards", "terminated"):
+        out[key] = np.concatenate([a[key], b[key]])
+    return out

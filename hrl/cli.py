@@ -1,0 +1,102 @@
+"""`lhd train` and `lhd eval` (dispatched from lhd_taichi/cli.py)."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from lhd_common.config import ConfigError
+
+
+def train_main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="lhd train", description="Train a controller from a config (resumable).")
+    p.add_argument("config", help="train config (path or name in configs/, e.g. train_stage1)")
+    p.add_argument("overrides", nargs="*", help="key=value overrides, e.g. total_loadings=100 ma.sac.batch_size=128")
+    p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoints/last.pt if it exists")
+    p.add_argument("--out", help="output directory (overrides out_dir)")
+    p.add_argument("--seed", type=int)
+    p.add_argument("--no-progress", action="store_true")
+    a = p.parse_args(argv)
+    from hrl.config import load_train_config, parse_overrides
+    try:
+        ov = parse_overrides(a.overrides)
+        if a.out:
+            ov["out_dir"] = a.out
+        if a.seed is not None:
+            ov["seed"] = a.seed
+        if a.no_progress:
+            ov["progress"] = False
+        cfg = load_train_config(a.config, ov)
+    except ConfigError as e:
+        print(f"lhd train: {e}", file=sys.stderr)
+        return 2
+    from pathlib import Path
+    last = Path(cfg.out_dir) / "checkpoints" / "last.pt"
+    if last.exists() and not a.resume:
+        print(f"lhd train: {last} exists; pass --resume to continue it or --out for a new run "
+              f"(nothing was overwritten)", file=sys.stderr)
+        return 2
+    try:
+        result = train(cfg, resume=a.resume)
+    except (ValueError, TypeError, KeyError, FileNotFoundError) as e:
+        print(f"lhd train: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps({k: v for k, v in result.items() if isinstance(v, (int, float, str))}))
+    return 0
+
+
+def train(cfg, resume: bool = False) -> dict:
+    if cfg.kind == "sac":
+        from hrl.trainer import SACTrainer
+        return SACTrainer(cfg).train(resume)
+    if cfg.kind == "options":
+        from hrl.options import OptionsTrainer
+        return OptionsTrainer(cfg).train(resume)
+    from hrl.ppo import train_ppo
+    return train_ppo(cfg, resume)
+
+
+def eval_main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="lhd eval", description="Evaluate a controller with the paper's protocol "
+                                "(4 initial piles x 20 consecutive loadings, pile reset after 20, N loadings).")
+    p.add_argument("config", nargs="?", help="eval config (default: configs/eval.yaml if present)")
+    p.add_argument("--ma", help="loading controller: sac:PATH | ppo:PATH | alc:CONFIG | py:MOD:FN[:ARG]")
+    p.add_argument("--positions", help="position controller: mpa:PATH | random | fixed:Y | py:MOD:FN[:ARG]")
+    p.add_argument("--loadings", type=int, help="number of loadings (default 953)")
+    p.add_argument("--out", help="output directory (resumes if it holds the same evaluation)")
+    p.add_argument("--env", help="environment id or module:factory")
+    p.add_argument("--seed", type=int)
+    p.add_argument("--no-progress", action="store_true")
+    a = p.parse_args(argv)
+    from hrl.config import load_eval_config
+    from lhd_common.config import config_path
+    ov: dict = {}
+    for key, val in (("ma", a.ma), ("positions", a.positions), ("loadings", a.loadings), ("out_dir", a.out),
+                     ("seed", a.seed)):
+        if val is not None:
+            ov[key] = val
+    if a.env:
+        ov["env"] = {"id": a.env}
+    if a.no_progress:
+        ov["progress"] = False
+    try:
+        src = a.config
+        if src is None:
+            try:
+                src = str(config_path("eval"))
+            except ConfigError:
+                src = None
+        cfg = load_eval_config(src, ov)
+    except ConfigError as e:
+        print(f"lhd eval: {e}", file=sys.stderr)
+        return 2
+    from hrl.evaluate import evaluate
+    try:
+        m = evaluate(cfg)
+    except (ValueError, TypeError, KeyError, FileNotFoundError) as e:
+        print(f"lhd eval: {e}", file=sys.stderr)
+        return 2
+    print((__import__("pathlib").Path(cfg.out_dir) / "metrics.md").read_text())
+    print(json.dumps({"out_dir": cfg.out_dir, "n": m["n_all"], "failure_pct": m["failure_pct"],
+                      "mass_t": m["all/mass_t/mean"]}))
+    return 0

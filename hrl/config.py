@@ -1,0 +1,249 @@
+"""Typed configurations of the learning stack (read with `lhd_common.config.load_config`).
+
+* `SACConfig`     - the algorithm's hyperparameters (presets: configs/sac_paper.yaml, configs/sac_fast.yaml)
+* `NetConfig`     - encoder and head sizes of one agent's networks (MA or MPA)
+* `AgentConfig`   - SACConfig + NetConfig for one agent, optionally starting from a preset file
+* `EnvSpec`       - how to build an environment: a Gymnasium id or a "module:callable" factory + kwargs
+* `TrainConfig`   - one `lhd train` run (kind: "sac", "options" or "ppo")
+* `EvalConfig`    - one `lhd eval` run (the paper's protocol)
+
+A train config names its agents' presets as `ma: {preset: fast, sac: {...overrides}}`; `load_train_config`
+merges the preset file under the overrides before the typed check, so unknown keys are still rejected.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Optional
+
+from omegaconf import OmegaConf
+
+from lhd_common.config import ConfigError, check_finite, config_path, load_config, require
+
+
+@dataclass
+class SACConfig:
+    gamma: float = 0.995              # discount per step (per loading for the MPA: the SMDP discount)
+    tau: float = 0.005                # Polyak factor of the target critics
+    batch_size: int = 256
+    actor_lr: float = 1e-5
+    critic_lr: float = 1e-5
+    alpha_lr: float = 1e-5
+    init_alpha: float = 0.2
+    autotune: bool = True             # automatic entropy tuning towards target_entropy
+    target_entropy: Optional[float] = None  # None: -|A|
+    buffer_size: int = 300_000
+    learning_starts: int = 1_000      # transitions collected before the first update
+    updates_per_step: int = 1         # critic updates per environment step (per loading for the MPA)
+    policy_frequency: int = 1         # actor (and alpha) update every k-th critic update
+    target_frequency: int = 1         # target Polyak update every k-th critic update
+    critic_dropout: float = 0.0       # DroQ: dropout in the critics
+    critic_layernorm: bool = False    # DroQ: LayerNorm in the critics
+    grad_clip: Optional[float] = None  # max global grad norm (None: no clipping)
+    prior_fraction: float = 0.0       # RLPD: fraction of each batch from the prior (controller) buffer
+    prior_buffer_size: int = 100_000
+
+    def __post_init__(self):
+        check_finite(self)
+        require(0.0 <= self.gamma <= 1.0, f"gamma must be in [0, 1], got {self.gamma}")
+        require(0.0 < self.tau <= 1.0, f"tau must be in (0, 1], got {self.tau}")
+        require(self.batch_size > 0, f"batch_size must be positive, got {self.batch_size}")
+        for k in ("actor_lr", "critic_lr", "alpha_lr", "init_alpha"):
+            require(getattr(self, k) > 0, f"{k} must be positive, got {getattr(self, k)}")
+        require(self.buffer_size >= self.batch_size, "buffer_size must be at least batch_size")
+        require(self.learning_starts >= 0, "learning_starts must be >= 0")
+        require(self.updates_per_step >= 0, "updates_per_step must be >= 0")
+        require(self.policy_frequency >= 1 and self.target_frequency >= 1, "policy/target_frequency must be >= 1")
+        require(0.0 <= self.critic_dropout < 1.0, f"critic_dropout must be in [0, 1), got {self.critic_dropout}")
+        require(0.0 <= self.prior_fraction < 1.0, f"prior_fraction must be in [0, 1), got {self.prior_fraction}")
+
+
+@dataclass
+class NetConfig:
+    # image branch (every key with >= 2 dimensions): conv layers, then fully connected layers
+    conv_channels: list[int] = field(default_factory=lambda: [16, 32])
+    conv_kernels: list[int] = field(default_factory=lambda: [8, 4])
+    conv_strides: list[int] = field(default_factory=lambda: [4, 2])
+    image_fc: list[int] = field(default_factory=lambda: [256, 256, 256, 256])
+    # vector branch (all 1-D keys concatenated; the critic appends the action here)
+    vector_fc: list[int] = field(default_factory=lambda: [256, 256, 256, 256])
+    # layers after the two branches are joined (may be empty)
+    trunk_fc: list[int] = field(default_factory=list)
+    activation: str = "relu"
+    normalize_vector: bool = False    # running mean/std (rsl_rl EmpiricalNormalization) of the vector branch
+
+    def __post_init__(self):
+        require(len(self.conv_channels) == len(self.conv_kernels) == len(self.conv_strides),
+                "conv_channels, conv_kernels and conv_strides must have the same length")
+        for k in ("conv_channels", "conv_kernels", "conv_strides", "image_fc", "vector_fc", "trunk_fc"):
+            require(all(int(v) > 0 for v in getattr(self, k)), f"{k} entries must be positive")
+
+
+@dataclass
+class AgentConfig:
+    preset: Optional[str] = None      # name of a configs/sac_<preset>.yaml (merged under `sac`/`net` overrides)
+    sac: SACConfig = field(default_factory=SACConfig)
+    net: NetConfig = field(default_factory=NetConfig)
+
+
+@dataclass
+class EnvSpec:
+    id: str = "Pendulum-v1"           # Gymnasium id (e.g. "lhd/Mucking-v0") or "package.module:factory"
+    kwargs: dict[str, Any] = field(default_factory=dict)
+    max_episode_steps: Optional[int] = None
+
+
+@dataclass
+class Lesson:
+    until_loadings: int = 0           # lesson is active while the loading counter < until_loadings (0: forever)
+    loadings_per_pile: int = 10       # consecutive loadings before the pile is replaced
+    max_generation: int = 0           # new piles are drawn from pile generations 0..max_generation
+
+
+@dataclass
+class TrainConfig:
+    kind: str = "sac"                 # "sac": plain SAC on any Gymnasium env; "options": MA + MPA; "ppo": rsl-rl PPO
+    seed: int = 0
+    device: str = "cpu"
+    torch_threads: int = 1
+    out_dir: str = "runs/default"
+    env: EnvSpec = field(default_factory=EnvSpec)
+    # budgets (the run stops at whichever is reached first; 0 = no limit)
+    total_steps: int = 0              # environment (MA control) steps
+    total_loadings: int = 0           # loadings (options kind)
+    checkpoint_every: int = 5_000     # steps (kind sac) or loadings (kind options) between checkpoints
+    log_every: int = 1_000            # steps between scalar logs
+    progress: bool = True             # tqdm progress bar
+    # agents
+    ma: AgentConfig = field(default_factory=AgentConfig)
+    mpa: AgentConfig = field(default_factory=AgentConfig)
+    # options trainer (kind "options")
+    high_level: str = "random"        # "mpa": the MPA picks positions; "random": uniform positions (controllers B, C)
+    train_ma: bool = True
+    train_mpa: bool = False
+    ma_deterministic_when_frozen: bool = True
+    init_ma: Optional[str] = None     # checkpoint/policy file to start the MA from (stage 2 and 3)
+    init_mpa: Optional[str] = None
+    target_y_range: list[float] = field(default_factory=lambda: [-2.75, 2.75])  # m, used if the env has none
+    curriculum: list[Lesson] = field(default_factory=lambda: [Lesson(0, 20, 0)])
+    density: Optional[float] = None   # pile density for training piles (None: the env's random range)
+    prior_controller: Optional[str] = None  # RLPD: controller spec whose loadings seed the MA prior buffer
+    prior_loadings: int = 0
+    # ppo kind: the rsl-rl OnPolicyRunner config (see configs/train_ppo.yaml)
+    ppo: dict[str, Any] = field(default_factory=dict)
+    ppo_iterations: int = 0
+
+    def __post_init__(self):
+        require(self.kind in ("sac", "options", "ppo"), f"kind must be 'sac', 'options' or 'ppo', got '{self.kind}'")
+        require(self.high_level in ("mpa", "random"), f"high_level must be 'mpa' or 'random', got '{self.high_level}'")
+        require(self.checkpoint_every > 0, "checkpoint_every must be positive")
+        require(self.total_steps >= 0 and self.total_loadings >= 0, "budgets must be >= 0")
+        require(len(self.target_y_range) == 2 and self.target_y_range[0] < self.target_y_range[1],
+                f"target_y_range must be [low, high] with low < high, got {self.target_y_range}")
+        require(len(self.curriculum) > 0, "curriculum needs at least one lesson")
+        for i, les in enumerate(self.curriculum):
+            require(les.loadings_per_pile > 0, f"curriculum[{i}].loadings_per_pile must be positive")
+            require(les.max_generation >= 0, f"curriculum[{i}].max_generation must be >= 0")
+        if self.kind == "options":
+            require(self.train_ma or self.train_mpa, "options kind: train_ma or train_mpa must be true")
+            require(not (self.train_mpa and self.high_level != "mpa"), "train_mpa needs high_level: mpa")
+        if self.kind == "ppo":
+            require(self.ppo_iterations > 0, "ppo kind needs ppo_iterations > 0")
+
+
+@dataclass
+class EvalConfig:
+    env: EnvSpec = field(default_factory=lambda: EnvSpec(id="lhd/Mucking-v0"))
+    ma: str = "alc:configs/alc.yaml"  # controller spec of the loading (low) level
+    positions: str = "random"         # controller spec of the position (high) level
+    loadings: int = 953
+    loadings_per_pile: int = 20
+    piles: list[str] = field(default_factory=lambda: ["convex", "concave", "left_skewed", "right_skewed"])
+    density: float = 2900.0           # kg/m^3, the upper limit (a full bucket is about 17.5 t)
+    seed: int = 12345                 # evaluation seeds are kept apart from training seeds
+    out_dir: str = "runs/eval"
+    device: str = "cpu"
+    target_y_range: list[float] = field(default_factory=lambda: [-2.75, 2.75])
+    capacity_t: float = 17.5          # payload used for the fill fraction in the report
+    progress: bool = True
+
+    def __post_init__(self):
+        require(self.loadings > 0, f"loadings must be positive, got {self.loadings}")
+        require(self.loadings_per_pile > 0, "loadings_per_pile must be positive")
+        require(len(self.piles) > 0, "piles must not be empty")
+        require(self.density > 0, "density must be positive")
+
+
+def _preset_layer(agent: dict, where: str) -> dict:
+    """Merge configs/sac_<preset>.yaml under an agent block's own `sac`/`net` keys."""
+    preset = agent.get("preset")
+    if not preset:
+        return agent
+    try:
+        path = config_path(f"sac_{preset}")
+    except ConfigError:
+        raise ConfigError(f"{where}: unknown preset '{preset}' (no configs/sac_{preset}.yaml)") from None
+    base = OmegaConf.to_container(OmegaConf.load(path), resolve=True) or {}
+    unknown = set(base) - {"sac", "net"}
+    if unknown:
+        raise ConfigError(f"{path}: a preset holds only 'sac' and 'net', found {sorted(unknown)}")
+    merged = OmegaConf.merge(OmegaConf.create({k: base.get(k, {}) for k in ("sac", "net")}),
+                             OmegaConf.create({k: agent.get(k, {}) or {} for k in ("sac", "net")}))
+    out = dict(agent)
+    out.update(OmegaConf.to_container(merged))
+    return out
+
+
+def _raw(source) -> tuple[dict, str]:
+    if isinstance(source, dict):
+        return dict(source), "mapping"
+    path = config_path(source)
+    return OmegaConf.to_container(OmegaConf.load(path), resolve=True) or {}, str(path)
+
+
+def load_train_config(source, overrides: dict | None = None) -> TrainConfig:
+    data, where = _raw(source)
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}: a train config must be a mapping")
+    for k in ("ma", "mpa"):
+        if isinstance(data.get(k), dict):
+            data[k] = _preset_layer(data[k], f"{where}: {k}")
+    return load_config(TrainConfig, data, overrides)
+
+
+def load_eval_config(source=None, overrides: dict | None = None) -> EvalConfig:
+    if source is None:
+        return load_config(EvalConfig, {}, overrides)
+    data, _ = _raw(source)
+    return load_config(EvalConfig, data, overrides)
+
+
+def load_agent_preset(name: str) -> AgentConfig:
+    return load_config(AgentConfig, _preset_layer({"preset": name}, f"preset {name}"))
+
+
+def parse_overrides(items: list[str]) -> dict:
+    """`key.sub=value` strings (YAML-typed values) -> nested dict, for `lhd train CONFIG key=value`."""
+    out: dict = {}
+    for it in items:
+        if "=" not in it:
+            raise ConfigError(f"override '{it}' must look like key=value")
+        key, val = it.split("=", 1)
+        node = out
+        parts = key.split(".")
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+        node[parts[-1]] = OmegaConf.to_container(OmegaConf.create({"v": _yaml_value(val)}))["v"]
+    return out
+
+
+def _yaml_value(s: str):
+    import yaml
+    try:
+        return yaml.safe_load(s)
+    except yaml.YAMLError:
+        return s
+
+
+__all__ = ["SACConfig", "NetConfig", "AgentConfig", "EnvSpec", "Lesson", "TrainConfig", "EvalConfig",
+           "load_train_config", "load_eval_config", "load_agent_preset", "parse_overrides", "ConfigError", "Path"]

@@ -1,0 +1,207 @@
+"""The options trainer: the Mucking Position Agent (MPA) above the Mucking Agent (MA).
+
+One *option* is one loading: the high level looks at the pile (`position_observation()`), picks a
+normalised lateral position a in [-1, 1] (y = to_target(a)), and the MA drives the loading towards y until
+its end state, a failure or the time limit. For the MPA this is one SMDP transition
+
+    (s_pile, a, R = l * s, s_pile')    with l the final fill fraction and s the pile flatness term,
+
+discounted once per loading (`mpa.sac.gamma` is the per-loading discount gamma_c). Replacing the pile after
+N loadings truncates the MPA's episode (bootstrapped from the true final pile image), it does not
+terminate it.
+
+The paper's three stages are three configurations of this one trainer (configs/train_stage*.yaml):
+
+    stage 1: high_level: random, train_ma: true,  train_mpa: false, curriculum 10 -> 15 -> 20 loadings per
+             pile and pile generations 0 -> 2 (the MA pre-trained on random targets)
+    stage 2: high_level: mpa,    train_ma: false, train_mpa: true,  init_ma: <stage 1>/ma_policy.pt
+    stage 3: high_level: mpa,    train_ma: true,  train_mpa: true,  init_ma / init_mpa from stage 1 and 2
+    controllers B and C of the paper: stage 1 continued (random positions), C with the energy penalty off.
+"""
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+
+from hrl import checkpoint as ckpt
+from hrl.config import Lesson, TrainConfig
+from hrl.envs import check_loading_env, loading_record, make_env, position_space, target_range, to_target
+from hrl.sac import SAC
+from hrl.trainer import Run
+
+
+class OptionsTrainer(Run):
+    def __init__(self, cfg: TrainConfig):
+        super().__init__(cfg)
+        self.env = make_env(cfg.env)
+        check_loading_env(self.env)
+        self.yrange = target_range(self.env, cfg.target_y_range)
+        self.ma = SAC(self.env.observation_space, self.env.action_space, cfg.ma, cfg.device, seed=cfg.seed)
+        self.agents = {"ma": self.ma}
+        self.mpa = None
+        if cfg.high_level == "mpa":
+            self.mpa = SAC(position_space(self.env), spaces.Box(-1.0, 1.0, (1,), np.float32), cfg.mpa,
+                           cfg.device, seed=cfg.seed + 100)
+            self.agents["mpa"] = self.mpa
+        for name, path in (("ma", cfg.init_ma), ("mpa", cfg.init_mpa)):
+            if path:
+                if name not in self.agents:
+                    raise ValueError(f"init_{name} given but this run has no {name} (high_level: {cfg.high_level})")
+                self.agents[name].load_state_dict(_agent_state(ckpt.load(path), name, path), networks_only=True)
+        # an agent started from a trained one acts with its policy at once (no random warm-up actions)
+        self.pretrained = {"ma": bool(cfg.init_ma), "mpa": bool(cfg.init_mpa)}
+        self.rng = np.random.default_rng(cfg.seed + 7)   # random positions and pile seeds
+        self.pile_loadings = 0                           # loadings from the current pile (0: replace it)
+        self.pile_lesson = 0                             # a new lesson starts on a new pile
+        self.counters["last_ckpt_loading"] = 0
+        self.counters["ma_updates"] = self.counters["mpa_updates"] = 0
+
+    # ---- curriculum ---------------------------------------------------------------------------------------
+    def lesson(self) -> tuple[int, Lesson]:
+        n = self.counters["loadings"]
+        for i, les in enumerate(self.cfg.curriculum):
+            if les.until_loadings <= 0 or n < les.until_loadings:
+                return i, les
+        return len(self.cfg.curriculum) - 1, self.cfg.curriculum[-1]
+
+    # ---- one option = one loading -------------------------------------------------------------------------
+    def choose(self) -> tuple[np.ndarray, dict | None]:
+        if self.mpa is None:
+            return self.rng.uniform(-1.0, 1.0, (1,)).astype(np.float32), None
+        codes = self.mpa.encode(self.env.unwrapped.position_observation())
+        if self.cfg.train_mpa and not (self.mpa.ready() or self.pretrained["mpa"]):
+            return self.mpa.random_action(), codes
+        return self.mpa.act(codes, deterministic=not self.cfg.train_mpa), codes
+
+    def run_loading(self, bar=None) -> dict:
+        cfg, c, env, ma = self.cfg, self.counters, self.env, self.ma
+        lesson_idx, les = self.lesson()
+        if self.pile_loadings == 0 or self.pile_loadings >= les.loadings_per_pile or lesson_idx != self.pile_lesson:
+            env.unwrapped.reset_pile(pile_shape=None, max_generation=les.max_generation, density=cfg.density,
+                                     seed=int(self.rng.integers(2**31)))
+            self.pile_loadings, self.pile_lesson = 0, lesson_idx
+        a_hi, p_codes = self.choose()
+        y = to_target(float(a_hi[0]), self.yrange)
+        obs, _ = env.reset(seed=int(self.rng.integers(2**31)), options={"target_y": y})
+        codes = ma.encode(obs)
+        deterministic = (not cfg.train_ma) and cfg.ma_deterministic_when_frozen
+        ret, done, info, upd = 0.0, False, {}, {}
+        while not done:
+            if cfg.train_ma:
+                ma.observe(codes)
+                a = ma.act(codes) if (ma.ready() or self.pretrained["ma"]) else ma.random_action()
+            else:
+                a = ma.act(codes, deterministic=deterministic)
+            obs, r, term, trunc, info = env.step(a)
+            nxt = ma.encode(obs)
+            c["steps"] += 1
+            ret += float(r)
+            if cfg.train_ma:
+                ma.buffer.add(codes, a, r, nxt, term)
+                if ma.ready():
+                    for _ in range(ma.sac.updates_per_step):
+                        upd = ma.update()
+                        c["ma_updates"] += 1
+                    if c["steps"] % cfg.log_every == 0:
+                        self.log({f"ma/{k}": v for k, v in upd.items()}, c["steps"])
+            codes, done = nxt, bool(term or trunc)
+            if bar is not None and not cfg.total_loadings:
+                bar.update(1)
+        rec = loading_record(info, term, trunc)
+        rec.update(target_y=y, ma_return=ret, lesson=lesson_idx, pile_index=self.pile_loadings,
+                   mpa_reward=rec["fill_fraction"] * rec["flatness"])
+        self.pile_loadings += 1
+        c["loadings"] += 1
+        c["episodes"] += 1
+        self.returns.append(ret)
+        if self.mpa is not None and cfg.train_mpa:
+            nxt_p = self.mpa.encode(env.unwrapped.position_observation())
+            self.mpa.observe(p_codes)
+            self.mpa.buffer.add(p_codes, a_hi, rec["mpa_reward"], nxt_p, False)  # truncation, never terminal
+            if self.mpa.ready():
+                for _ in range(self.mpa.sac.updates_per_step):
+                    upd = self.mpa.update()
+                    c["mpa_updates"] += 1
+                self.log({f"mpa/{k}": v for k, v in upd.items()}, c["steps"])
+        self.log({"loading/mass_t": rec["mass"] / 1000.0, "loading/fill": rec["fill_fraction"],
+                  "loading/duration_s": rec["duration"], "loading/energy_MJ": rec["energy"] / 1e6,
+                  "loading/position_error_m": rec["position_error"], "loading/failure": float(rec["failure"]),
+                  "loading/ma_return": ret, "loading/mpa_reward": rec["mpa_reward"], "loading/target_y": y,
+                  "curriculum/lesson": lesson_idx, "curriculum/loadings_per_pile": les.loadings_per_pile,
+                  "curriculum/max_generation": les.max_generation}, c["steps"])
+        if bar is not None and cfg.total_loadings:
+            bar.update(1)
+            bar.set_postfix(mass=f"{rec['mass'] / 1000:.1f}t", lesson=lesson_idx)
+        return rec
+
+    # ---- RLPD: seed the MA's prior buffer with a working controller's loadings ----------------------------
+    def fill_prior(self) -> int:
+        from hrl.controllers import load_loading_controller
+        ma = self.ma
+        if ma.prior is None or not self.cfg.prior_controller or len(ma.prior) > 0:
+            return 0
+        ctl = load_loading_controller(self.cfg.prior_controller, self.cfg.device)
+        for i in range(self.cfg.prior_loadings):
+            if i % self.cfg.curriculum[0].loadings_per_pile == 0:
+                self.env.unwrapped.reset_pile(pile_shape=None, max_generation=0, density=self.cfg.density,
+                                              seed=int(self.rng.integers(2**31)))
+            y = to_target(float(self.rng.uniform(-1, 1)), self.yrange)
+            obs, info = self.env.reset(seed=int(self.rng.integers(2**31)), options={"target_y": y})
+            ctl.reset(y)
+            codes, done = ma.encode(obs), False
+            while not done:
+                a = np.asarray(ctl.act(obs, info), np.float32)
+                obs, r, term, trunc, info = self.env.step(a)
+                nxt = ma.encode(obs)
+                ma.prior.add(codes, a, r, nxt, term)
+                codes, done = nxt, bool(term or trunc)
+        self.pile_loadings = 0
+        return len(ma.prior)
+
+    # ---- checkpoint extras --------------------------------------------------------------------------------
+    def extra_state(self) -> dict:
+        return {"rng": self.rng.bit_generator.state}
+
+    def load_extra_state(self, d: dict) -> None:
+        self.rng.bit_generator.state = d["rng"]
+        self.pile_loadings = 0  # the pile itself is not saved: a resumed run starts on a fresh pile
+
+    def train(self, resume: bool = False) -> dict:
+        cfg, c = self.cfg, self.counters
+        if cfg.total_loadings <= 0 and cfg.total_steps <= 0:
+            raise ValueError("kind 'options' needs total_loadings or total_steps > 0")
+        if resume:
+            self.restore()
+        self.open_writer()
+        self._clock_start()
+        self.fill_prior()
+
+        def more() -> bool:
+            return not ((cfg.total_loadings and c["loadings"] >= cfg.total_loadings)
+                        or (cfg.total_steps and c["steps"] >= cfg.total_steps))
+
+        total, initial = (cfg.total_loadings, c["loadings"]) if cfg.total_loadings else (cfg.total_steps, c["steps"])
+        bar = self.progress_bar(total, initial, "loading" if cfg.total_loadings else "step")
+        try:
+            while more():
+                self.run_loading(bar)
+                if c["loadings"] - c["last_ckpt_loading"] >= cfg.checkpoint_every:
+                    c["last_ckpt_loading"] = c["loadings"]
+                    self.save()
+            c["last_ckpt_loading"] = c["loadings"]
+            self.save()
+        finally:
+            if bar is not None:
+                bar.close()
+            if self.writer is not None:
+                self.writer.close()
+        return dict(c)
+
+
+def _agent_state(state: dict, name: str, path) -> dict:
+    """A policy file (`ma_policy.pt`) or a full run checkpoint (`checkpoints/last.pt`) -> that agent's state."""
+    if state.get("kind") == "sac_policy":
+        return state
+    if "agents" in state and name in state["agents"]:
+        return state["agents"][name]
+    raise ValueError(f"{path} holds no '{name}' agent (a *_policy.pt file or a run checkpoint is expected)")

@@ -1,0 +1,195 @@
+"""Soft Actor-Critic (Haarnoja et al. 2018, with automatic entropy tuning), CleanRL-style.
+
+One `SAC` object is one agent (the MA or the MPA): actor, N critics (twin by default) with Polyak-averaged
+target copies, a learned temperature alpha, its replay buffer (and an optional prior buffer for RLPD-style
+mixed batches), and an optional running normaliser of the vector observations.
+
+    target  = r + gamma * (1 - terminated) * (min_i Q'_i(s', a') - alpha * log pi(a'|s')),  a' ~ pi(.|s')
+    L_Q     = sum_i mean (Q_i(s, a) - target)^2
+    L_pi    = mean (alpha * log pi(a~|s) - min_i Q_i(s, a~)),   a~ ~ pi(.|s)   (every policy_frequency updates)
+    L_alpha = mean (-log alpha * (log pi(a~|s) + target_entropy))
+
+With several updates per step the critics can carry dropout and LayerNorm (DroQ, Hiraoka et al. 2022).
+"""
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from gymnasium import spaces
+from rsl_rl.modules import EmpiricalNormalization
+
+from hrl.buffer import ReplayBuffer, concat_batches
+from hrl.config import AgentConfig
+from hrl.networks import Actor, QNetwork
+from hrl.spaces import ObsCodec, batch1
+
+
+class SAC:
+    def __init__(self, obs_space: spaces.Space, action_space: spaces.Box, cfg: AgentConfig,
+                 device: str = "cpu", seed: int = 0, n_critics: int = 2):
+        if not isinstance(action_space, spaces.Box) or len(action_space.shape) != 1:
+            raise TypeError(f"SAC needs a 1-D Box action space, got {action_space}")
+        if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
+            raise ValueError("SAC needs finite action bounds")
+        self.cfg, self.sac, self.device = cfg, cfg.sac, torch.device(device)
+        self.obs_space, self.action_space = obs_space, action_space
+        self.codec = ObsCodec(obs_space)
+        self.act_dim = int(action_space.shape[0])
+        self.low = action_space.low.astype(np.float32)
+        self.high = action_space.high.astype(np.float32)
+        torch.manual_seed(seed)  # network initialisation
+        s, net = self.sac, cfg.net
+        self.actor = Actor(self.codec, net, self.low, self.high).to(self.device)
+        self.critics = torch.nn.ModuleList(
+            [QNetwork(self.codec, net, self.act_dim, s.critic_layernorm, s.critic_dropout) for _ in range(n_critics)]
+        ).to(self.device)
+        self.critic_targets = copy.deepcopy(self.critics)
+        self.critic_targets.requires_grad_(False)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=s.actor_lr)
+        self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=s.critic_lr)
+        self.target_entropy = float(-self.act_dim if s.target_entropy is None else s.target_entropy)
+        self.log_alpha = torch.tensor(np.log(s.init_alpha), dtype=torch.float32, device=self.device, requires_grad=True)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=s.alpha_lr)
+        self.normalizer = (EmpiricalNormalization(self.codec.vector_dim).to(self.device)
+                           if net.normalize_vector and self.codec.vector_dim else None)
+        self.buffer = ReplayBuffer(self.codec, self.act_dim, s.buffer_size, seed=seed + 1)
+        self.prior = (ReplayBuffer(self.codec, self.act_dim, s.prior_buffer_size, seed=seed + 2)
+                      if s.prior_fraction > 0 else None)
+        self.rng = np.random.default_rng(seed + 3)  # random actions before learning starts
+        self.n_updates = 0
+
+    # ---- acting -------------------------------------------------------------------------------------------
+    @property
+    def alpha(self) -> float:
+        return float(self.log_alpha.exp())
+
+    def _inputs(self, codes: dict) -> dict:
+        x = self.codec.to_torch(codes, self.device)
+        if self.normalizer is not None:
+            x["vec"] = self.normalizer(x["vec"])
+        return x
+
+    def encode(self, obs) -> dict:
+        return self.codec.encode(obs)
+
+    def observe(self, codes: dict) -> None:
+        """Update the running vector normaliser with one collected observation (training only)."""
+        if self.normalizer is not None:
+            self.normalizer.update(torch.as_tensor(codes["vec"][None], device=self.device))
+
+    @torch.no_grad()
+    def act(self, codes: dict, deterministic: bool = False) -> np.ndarray:
+        """One observation's codes -> action (numpy, inside the action bounds)."""
+        self.actor.eval()
+        a, _, mean = self.actor.sample(self._inputs(batch1(codes)))
+        self.actor.train()
+        return (mean if deterministic else a)[0].cpu().numpy().astype(np.float32)
+
+    def random_action(self) -> np.ndarray:
+        return self.rng.uniform(self.low, self.high).astype(np.float32)
+
+    def ready(self) -> bool:
+        return len(self.buffer) >= max(self.sac.learning_starts, 1)
+
+    # ---- learning -----------------------------------------------------------------------------------------
+    def sample_batch(self) -> dict:
+        s = self.sac
+        if self.prior is not None and len(self.prior) > 0:
+            n_prior = int(round(s.batch_size * s.prior_fraction))
+            return concat_batches(self.buffer.sample(s.batch_size - n_prior), self.prior.sample(n_prior))
+        return self.buffer.sample(s.batch_size)
+
+    def update(self, batch: dict | None = None) -> dict[str, float]:
+        s = self.sac
+        b = self.sample_batch() if batch is None else batch
+        obs, next_obs = self._inputs(b["obs"]), self._inputs(b["next_obs"])
+        actions = torch.as_tensor(b["actions"], device=self.device)
+        rewards = torch.as_tensor(b["rewards"], device=self.device)
+        terminated = torch.as_tensor(b["terminated"], device=self.device)
+        alpha = self.log_alpha.exp().detach()
+
+        with torch.no_grad():
+            next_a, next_logp, _ = self.actor.sample(next_obs)
+            q_next = torch.min(torch.cat([q(next_obs, next_a) for q in self.critic_targets], dim=1), dim=1, keepdim=True)[0]
+            target = rewards + s.gamma * (1.0 - terminated) * (q_next - alpha * next_logp)
+        qs = [q(obs, actions) for q in self.critics]
+        critic_loss = sum(F.mse_loss(q, target) for q in qs)
+        self.critic_opt.zero_grad()
+        critic_loss.backward()
+        if s.grad_clip:
+            torch.nn.utils.clip_grad_norm_(self.critics.parameters(), s.grad_clip)
+        self.critic_opt.step()
+        self.n_updates += 1
+        info = {"loss/critic": critic_loss.item(), "q/mean": qs[0].mean().item(), "alpha": float(alpha)}
+
+        if self.n_updates % s.policy_frequency == 0:
+            a, logp, _ = self.actor.sample(obs)
+            q_pi = torch.min(torch.cat([q(obs, a) for q in self.critics], dim=1), dim=1, keepdim=True)[0]
+            actor_loss = (alpha * logp - q_pi).mean()
+            self.actor_opt.zero_grad()
+            actor_loss.backward()
+            if s.grad_clip:
+                torch.nn.utils.clip_grad_norm_(self.actor.parameters(), s.grad_clip)
+            self.actor_opt.step()
+            info["loss/actor"] = actor_loss.item()
+            info["entropy"] = -logp.mean().item()
+            if s.autotune:
+                alpha_loss = (-self.log_alpha.exp() * (logp.detach() + self.target_entropy)).mean()
+                self.alpha_opt.zero_grad()
+                alpha_loss.backward()
+                self.alpha_opt.step()
+                info["loss/alpha"] = alpha_loss.item()
+
+        if self.n_updates % s.target_frequency == 0:
+            with torch.no_grad():
+                for p, tp in zip(self.critics.parameters(), self.critic_targets.parameters()):
+                    tp.mul_(1.0 - s.tau).add_(p, alpha=s.tau)
+        return info
+
+    # ---- checkpointing ------------------------------------------------------------------------------------
+    def policy_state(self) -> dict:
+        """What acting needs (the light `*_policy.pt` files): actor, normaliser, spaces, net config."""
+        return {"actor": self.actor.state_dict(),
+                "normalizer": None if self.normalizer is None else self.normalizer.state_dict(),
+                "obs_space": self.obs_space, "action_space": self.action_space, "cfg": self.cfg}
+
+    def state_dict(self, with_buffer: bool = True) -> dict:
+        d = {"actor": self.actor.state_dict(), "critics": self.critics.state_dict(),
+             "critic_targets": self.critic_targets.state_dict(), "actor_opt": self.actor_opt.state_dict(),
+             "critic_opt": self.critic_opt.state_dict(), "log_alpha": self.log_alpha.detach().clone(),
+             "alpha_opt": self.alpha_opt.state_dict(),
+             "normalizer": None if self.normalizer is None else self.normalizer.state_dict(),
+             "n_updates": self.n_updates, "rng": self.rng.bit_generator.state,
+             "obs_space": self.obs_space, "action_space": self.action_space, "cfg": self.cfg}
+        if with_buffer:
+            d["buffer"] = self.buffer.state_dict()
+            d["prior"] = None if self.prior is None else self.prior.state_dict()
+        return d
+
+    def load_state_dict(self, d: dict, networks_only: bool = False) -> None:
+        self.actor.load_state_dict(d["actor"])
+        if self.normalizer is not None and d.get("normalizer") is not None:
+            self.normalizer.load_state_dict(d["normalizer"])
+        if "critics" not in d:  # a policy file: the actor only
+            if not networks_only:
+                raise ValueError("this file holds a policy only (no critics, optimisers or buffer); "
+                                 "resume needs a full checkpoint")
+            return
+        self.critics.load_state_dict(d["critics"])
+        self.critic_targets.load_state_dict(d["critic_targets"])
+        if networks_only:
+            return
+        self.actor_opt.load_state_dict(d["actor_opt"])
+        self.critic_opt.load_state_dict(d["critic_opt"])
+        with torch.no_grad():
+            self.log_alpha.copy_(d["log_alpha"])
+        self.alpha_opt.load_state_dict(d["alpha_opt"])
+        self.n_updates = d["n_updates"]
+        self.rng.bit_generator.state = d["rng"]
+        if "buffer" in d:
+            self.buffer.load_state_dict(d["buffer"])
+            if self.prior is not None and d.get("prior") is not None:
+                self.prior.load_state_dict(d["prior"])

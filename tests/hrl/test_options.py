@@ -1,0 +1,86 @@
+"""The options trainer end to end on the toy stand-in: the paper's three stages and the curriculum."""
+import numpy as np
+import pytest
+
+from hrl.config import load_train_config, ConfigError
+from hrl.options import OptionsTrainer
+
+
+def test_curriculum_lessons_and_pile_cadence(tmp_path, tiny):
+    cfg = load_train_config(tiny(tmp_path / "s1", total_loadings=14, checkpoint_every=100, curriculum=[
+        {"until_loadings": 6, "loadings_per_pile": 3, "max_generation": 0},
+        {"until_loadings": 10, "loadings_per_pile": 2, "max_generation": 1},
+        {"until_loadings": 0, "loadings_per_pile": 4, "max_generation": 2}]))
+    tr = OptionsTrainer(cfg)
+    calls = []
+    orig = tr.env.unwrapped.reset_pile
+
+    def spy(**kw):
+        calls.append((tr.counters["loadings"], kw["max_generation"]))
+        return orig(**kw)
+    tr.env.unwrapped.reset_pile = spy
+    tr.train()
+    # pile replaced at loadings 0, 3 (lesson 0: 3 per pile), 6, 8 (lesson 1: 2 per pile), 10 (lesson 2: 4)
+    assert calls == [(0, 0), (3, 0), (6, 1), (8, 1), (10, 2)]
+    assert [tr.lesson()[0] for _ in [0]] == [2]
+
+
+def test_three_stages_end_to_end(tmp_path, tiny):
+    curriculum = [{"until_loadings": 4, "loadings_per_pile": 2, "max_generation": 0},
+                  {"until_loadings": 0, "loadings_per_pile": 3, "max_generation": 1}]
+    # stage 1: MA alone, random targets
+    s1 = OptionsTrainer(load_train_config(tiny(tmp_path / "s1", total_loadings=8, checkpoint_every=4,
+                                               high_level="random", train_ma=True, train_mpa=False,
+                                               curriculum=curriculum)))
+    r1 = s1.train()
+    assert r1["loadings"] == 8 and r1["ma_updates"] > 0 and len(s1.ma.buffer) == r1["steps"]
+    assert (tmp_path / "s1" / "ma_policy.pt").is_file() and (tmp_path / "s1" / "checkpoints" / "last.pt").is_file()
+    assert list((tmp_path / "s1" / "tb").iterdir())
+    # stage 2: MPA with the MA frozen
+    s2 = OptionsTrainer(load_train_config(tiny(tmp_path / "s2", total_loadings=10, checkpoint_every=5,
+                                               high_level="mpa", train_ma=False, train_mpa=True,
+                                               init_ma=str(tmp_path / "s1" / "ma_policy.pt"))))
+    for k, v in s1.ma.actor.state_dict().items():
+        assert np.array_equal(v.numpy(), s2.ma.actor.state_dict()[k].numpy()), k
+    frozen = {k: v.clone() for k, v in s2.ma.actor.state_dict().items()}
+    r2 = s2.train()
+    assert r2["ma_updates"] == 0 and len(s2.ma.buffer) == 0 and r2["mpa_updates"] > 0
+    for k, v in frozen.items():
+        assert np.array_equal(v.numpy(), s2.ma.actor.state_dict()[k].numpy()), f"frozen MA changed: {k}"
+    # one SMDP transition per loading, reward l*s, never terminal (pile replacement truncates)
+    buf = s2.mpa.buffer
+    assert len(buf) == 10 and buf.terminated[:10].sum() == 0
+    assert np.all(buf.rewards[:10] >= 0) and np.all(buf.rewards[:10] <= 1)
+    assert buf.obs["img:obs"].dtype == np.uint8
+    # stage 3: both together, from stage 1's full checkpoint and stage 2's MPA
+    s3 = OptionsTrainer(load_train_config(tiny(tmp_path / "s3", total_loadings=6, checkpoint_every=3,
+                                               high_level="mpa", train_ma=True, train_mpa=True,
+                                               init_ma=str(tmp_path / "s1" / "checkpoints" / "last.pt"),
+                                               init_mpa=str(tmp_path / "s2" / "mpa_policy.pt"))))
+    for k, v in s1.ma.critics.state_dict().items():
+        assert np.array_equal(v.numpy(), s3.ma.critics.state_dict()[k].numpy()), k
+    r3 = s3.train()
+    assert r3["ma_updates"] > 0 and r3["mpa_updates"] > 0 and r3["loadings"] == 6
+
+
+def test_bad_configs_name_the_problem(tmp_path, tiny):
+    with pytest.raises(ConfigError, match="train_mpa needs high_level"):
+        load_train_config(tiny(tmp_path, total_loadings=1, high_level="random", train_mpa=True))
+    with pytest.raises(ConfigError, match="bogus"):
+        load_train_config(tiny(tmp_path, total_loadings=1, bogus=3))
+    with pytest.raises(ConfigError, match="unknown preset 'nope'"):
+        load_train_config(tiny(tmp_path, total_loadings=1, ma={"preset": "nope"}))
+    with pytest.raises(ConfigError, match="batch_sz"):
+        load_train_config(tiny(tmp_path, total_loadings=1, ma={"preset": "fast", "sac": {"batch_sz": 3}}))
+
+
+def test_rlpd_prior_buffer_from_a_controller(tmp_path, tiny):
+    cfg = tiny(tmp_path / "rlpd", total_loadings=3, checkpoint_every=10, prior_controller="py:hrl.testing:make_toy_alc",
+               prior_loadings=3)
+    cfg["ma"]["sac"]["prior_fraction"] = 0.5
+    cfg["ma"]["sac"]["prior_buffer_size"] = 500
+    tr = OptionsTrainer(load_train_config(cfg))
+    tr.train()
+    assert len(tr.ma.prior) > 0
+    b = tr.ma.sample_batch()
+    assert b["actions"].shape[0] == tr.ma.sac.batch_size
