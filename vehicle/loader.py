@@ -1,0 +1,501 @@
+"""`Loader`: the ScoopTram ST18 in its own PyBullet world (drift or flat floor).
+
+Control: `set_command(throttle, lift, tilt, steer)` then `step_physics(n)`, or `step(...)`.
+
+* throttle in [-1, 1]: |throttle| is the accelerator pedal; its sign picks the direction
+  (> 0 forward gear, < 0 reverse gear, both of index `gear`); at exactly 0 the last direction
+  is kept (a torque-converter machine then creeps at idle). `set_gear(0)` is neutral.
+* lift, tilt, steer: target cylinder velocities in m/s (lift: + raises the boom; tilt: + extends
+  the tilt cylinder = curls the bucket back; steer: + extends the equivalent steering cylinder
+  = turns left). They are clipped to the data-sheet speeds scaled by pump flow (engine speed).
+  The hydraulic force limit (relief pressure x piston area x force_scale(engine rpm)) may keep
+  the achieved velocity below the target.
+
+All vectors are in the world frame (z up, x along the drift) unless named otherwise.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pybullet as p
+from pybullet_utils import bullet_client
+
+from lhd_common.drift import DriftGeometry, load_drift
+from lhd_common.geometry import ToolGeometry, quat_to_matrix
+from .config import VehicleConfig, load_vehicle_config
+from .drivetrain import RPM, Drivetrain, Table
+from .kinematics import LiftKinematics, SteerKinematics, ZBarKinematics
+from .model import LINKS, WHEELS, bucket_tool_geometry, bucket_volume, write_urdf
+from .world import build_floor, build_walls
+
+GROUPS = ("tilt", "lift", "steer", "engine")
+
+
+@dataclass
+class Energy:
+    """Work (J) per group; hydraulic work counts |F v| (no regeneration when a load lowers)."""
+    tilt: float = 0.0
+    lift: float = 0.0
+    steer: float = 0.0
+    engine: float = 0.0
+
+    def p_w(self) -> float:
+        """The paper's p_w = p_tilt + p_lift + p_steer + p_engine / 5."""
+        return self.tilt + self.lift + self.steer + self.engine / 5.0
+
+    def as_dict(self) -> dict:
+        return {"tilt": self.tilt, "lift": self.lift, "steer": self.steer, "engine": self.engine, "p_w": self.p_w()}
+
+
+class Loader:
+    """The loader and its world. One `BulletClient(DIRECT)` per instance (never the global one).
+
+    Parameters
+    ----------
+    config: VehicleConfig, a YAML path/name or a mapping (merged over configs/vehicle_st18.yaml).
+    world: "drift" (floor, walls, roof and end wall from configs/drift.yaml) or "flat" (floor only).
+    drift: a DriftGeometry to use instead of configs/drift.yaml.
+    overrides: mapping merged over the config (e.g. {"dt": 0.02}).
+    seed: seed of the start-pose noise (`start_noise`), see `reset`.
+    """
+
+    def __init__(self, config=None, world: str = "drift", drift: DriftGeometry | None = None,
+                 overrides=None, seed: int | None = None, start_pose=None):
+        if isinstance(config, VehicleConfig) and overrides is None:
+            self.cfg = config
+        elif isinstance(config, VehicleConfig):
+            raise ValueError("pass overrides with a config file or mapping, not with a VehicleConfig instance")
+        else:
+            self.cfg = load_vehicle_config(config if config is not None else "vehicle_st18.yaml", overrides)
+        if world not in ("drift", "flat"):
+            raise ValueError(f"world must be 'drift' or 'flat', got {world!r}")
+        self.world = world
+        self.drift = drift if drift is not None else load_drift()
+        cfg = self.cfg
+        self.dt = cfg.dt
+        self.urdf_path, self.mass_layout = write_urdf(cfg)
+        self.tool = bucket_tool_geometry(cfg)
+        self.bucket_volume = bucket_volume(cfg)
+        h, ch = cfg.hydraulics, cfg.chassis
+        E = (ch.bucket_pivot[0] - ch.boom_pivot[0], ch.bucket_pivot[1] - ch.boom_pivot[1])
+        self.lift_kin = LiftKinematics(h.lift_frame_pin, h.lift_boom_pin)
+        self.zbar = ZBarKinematics(h.tilt_frame_pin, h.zbar_crank_pivot, h.zbar_crank_lower, h.zbar_crank_upper,
+                                   h.zbar_lower_dir, E, cfg.bucket.link_pin)
+        self.steer_kin = SteerKinematics(h.steer_rear_pin, h.steer_front_pin)
+        for th in np.linspace(math.radians(ch.bucket_range_deg[0]), math.radians(ch.bucket_range_deg[1]), 9):
+            for q in (0.0, math.radians(ch.boom_range_deg)):
+                if self.zbar.crank_F(float(th)) is None:
+                    raise ValueError(f"Z-bar cannot close at bucket angle {math.degrees(th):.1f} deg: "
+                                     "check 'hydraulics.zbar_*' and 'chassis.bucket_range_deg'")
+        self._th_lo, self._th_hi = (math.radians(v) for v in ch.bucket_range_deg)
+        self.force_scale = Table(h.force_scale_rpm, h.force_scale)
+        self.flow_scale = Table(h.flow_scale_rpm, h.flow_scale)
+        self.F_lift = h.lift.count * h.relief_pressure * h.lift.area
+        self.F_tilt = h.tilt.count * h.relief_pressure * h.tilt.area
+        self.F_steer = h.steer.count * h.relief_pressure * h.steer.area
+        self.drivetrain = Drivetrain(cfg)
+        self.bc = bullet_client.BulletClient(connection_mode=p.DIRECT)
+        self._start_pose_override = None if start_pose is None else [float(v) for v in start_pose]
+        self.reset(seed=seed)
+
+    # ------------------------------------------------------------------ building / reset
+    def reset(self, seed: int | None = None, start_pose=None) -> None:
+        """Rebuild the world from scratch (bit-reproducible) and place the machine.
+
+        start_pose = (x, y, yaw) of the waist joint's ground point (default: config `start_pose`);
+        with a seed, uniform noise of +-`start_noise` is added to it (numpy Generator(seed))."""
+        cfg, bc = self.cfg, self.bc
+        bc.resetSimulation()
+        bc.setGravity(0, 0, -cfg.gravity)
+        bc.setPhysicsEngineParameter(fixedTimeStep=self.dt, numSolverIterations=cfg.solver_iterations,
+                                     numSubSteps=0, deterministicOverlappingPairs=1)
+        self.floor = build_floor(bc, self.drift)
+        self.walls = build_walls(bc, self.drift) if self.world == "drift" else None
+        pose = list(start_pose if start_pose is not None else
+                    (self._start_pose_override or cfg.start_pose))
+        if len(pose) != 3:
+            raise ValueError(f"start_pose needs (x, y, yaw), got {pose}")
+        if seed is not None:
+            rng = np.random.default_rng(seed)
+            pose = [float(v + rng.uniform(-n, n)) for v, n in zip(pose, cfg.start_noise)]
+        self.start_pose = pose
+        x, y, yaw = pose
+        z = cfg.chassis.waist_height + 0.02  # tyres settle onto the floor
+        self.body = bc.loadURDF(self.urdf_path, [x, y, z], bc.getQuaternionFromEuler([0, 0, yaw]),
+                                flags=bc.URDF_USE_INERTIA_FROM_FILE)
+        names = {bc.getJointInfo(self.body, j)[12].decode(): j for j in range(bc.getNumJoints(self.body))}
+        self.link = {n: names[n] for n in LINKS}
+        self.j_waist = self.link["front_frame"]
+        self.j_boom = self.link["boom"]
+        self.j_bucket = self.link["bucket"]
+        self.j_osc = self.link["rear_axle"]
+        self.j_wheels = [self.link[n] for n in WHEELS]
+        self.j_hyd = [self.j_boom, self.j_bucket, self.j_waist]
+        self.j_all = self.j_hyd + self.j_wheels + [self.j_osc]
+        nj = bc.getNumJoints(self.body)
+        bc.resetJointState(self.body, self.j_boom, math.radians(cfg.start_boom_deg))
+        bc.resetJointState(self.body, self.j_bucket, math.radians(cfg.start_bucket_deg))
+        # default velocity motors off everywhere (wheels then take TORQUE_CONTROL)
+        bc.setJointMotorControlArray(self.body, list(range(nj)), bc.VELOCITY_CONTROL, targetVelocities=[0.0] * nj,
+                                     forces=[0.0] * nj)
+        for j in range(-1, nj):
+            bc.changeDynamics(self.body, j, linearDamping=0.0, angularDamping=0.0, lateralFriction=0.6,
+                              restitution=0.0)
+        t = cfg.tyre
+        for j in self.j_wheels:
+            bc.changeDynamics(self.body, j, lateralFriction=t.friction, rollingFriction=0.0, spinningFriction=0.0,
+                              contactStiffness=t.stiffness / 4.0, contactDamping=t.damping / 4.0)
+        # Bullet's cylinder-plane manifold holds 4 points per tyre: per-point stiffness = tyre / 4
+        # the passive rear-axle oscillation gets a little damping
+        bc.changeDynamics(self.body, self.j_osc, jointDamping=2.0e4)
+        self.drivetrain.reset()
+        self.gear = 1
+        self.direction = 1
+        self.cmd = (0.0, 0.0, 0.0, 0.0)
+        self._wrench = None
+        self.energy = Energy()
+        self._energy_mark = Energy()
+        self.time = 0.0
+        self.steps = 0
+        self._hyd_force = [0.0, 0.0, 0.0]   # cylinder-group forces (lift, tilt, steer), N
+        self._hyd_vel = [0.0, 0.0, 0.0]     # cylinder velocities, m/s
+        self._wheel_torque = [0.0] * 4
+        self._spin_since_mark = False
+        self._contact_since_mark = False
+        self._max_wall_force_since_mark = 0.0
+        self._read_joints()
+        self._J_wheels = sum(bc.getDynamicsInfo(self.body, j)[2][1] for j in self.j_wheels)
+        self._base_inertial_offset = np.array(bc.getDynamicsInfo(self.body, -1)[3])
+
+    # ------------------------------------------------------------------ commands
+    def set_gear(self, gear: int) -> None:
+        """0 = neutral, 1..N = gear index (forward or reverse by the throttle's sign)."""
+        n = max(len(self.cfg.drivetrain.gears), len(self.cfg.drivetrain.reverse_gears))
+        if not (isinstance(gear, (int, np.integer)) and 0 <= gear <= n):
+            raise ValueError(f"gear must be an int in [0, {n}], got {gear!r}")
+        self.gear = int(gear)
+
+    def set_command(self, throttle: float = 0.0, lift: float = 0.0, tilt: float = 0.0, steer: float = 0.0) -> None:
+        vals = [float(throttle), float(lift), float(tilt), float(steer)]
+        if not all(math.isfinite(v) for v in vals):
+            raise ValueError(f"commands must be finite, got {vals}")
+        vals[0] = min(max(vals[0], -1.0), 1.0)
+        if vals[0] > 0:
+            self.direction = 1
+        elif vals[0] < 0:
+            self.direction = -1
+        self.cmd = tuple(vals)
+
+    def apply_bucket_wrench(self, force_world, torque_world=(0.0, 0.0, 0.0)) -> None:
+        """External force (N) and torque (N m), world frame, on the bucket link, applied at/about
+        the bucket link frame origin (the boom-bucket pivot axis centre, `bucket_pose()[0]`).
+        Re-applied every physics step until replaced; `clear_bucket_wrench()` removes it."""
+        f = [float(v) for v in force_world]
+        t = [float(v) for v in torque_world]
+        if len(f) != 3 or len(t) != 3 or not all(map(math.isfinite, f + t)):
+            raise ValueError("bucket wrench needs finite 3-vectors")
+        self._wrench = (f, t)
+
+    def clear_bucket_wrench(self) -> None:
+        self._wrench = None
+
+    def step(self, throttle=0.0, lift=0.0, tilt=0.0, steer=0.0, n_physics: int = 1) -> None:
+        self.set_command(throttle, lift, tilt, steer)
+        self.step_physics(n_physics)
+
+    # ------------------------------------------------------------------ physics step
+    def _th(self, th):
+        # the Z-bar maths is only evaluated inside the bucket's joint range (an impact can push the
+        # joint slightly past its limit for a step)
+        return min(max(th, self._th_lo), self._th_hi)
+
+    def _read_joints(self):
+        js = self.bc.getJointStates(self.body, self.j_all)
+        self.q = [s[0] for s in js]
+        self.qd = [s[1] for s in js]
+        self.tau = [s[3] for s in js]
+
+    def step_physics(self, n: int = 1) -> None:
+        """Advance n physics steps of `dt` with the current command."""
+        bc, body, cfg = self.bc, self.body, self.cfg
+        dt = self.dt
+        throttle, v_lift, v_tilt, v_steer = self.cmd
+        hyd = cfg.hydraulics
+        r = cfg.chassis.wheel_radius
+        d = cfg.drivetrain
+        N_rr = cfg.drivetrain.rolling_resistance * self.mass_layout.total_mass * cfg.gravity / 4.0 * r
+        for _ in range(n):
+            q, qd = self.q, self.qd
+            # ---- drivetrain
+            w_wheels = qd[3:7]
+            w_mean = 0.25 * (w_wheels[0] + w_wheels[1] + w_wheels[2] + w_wheels[3])
+            T_total = self.drivetrain.step(throttle, self.gear, self.direction, w_mean, dt, self._J_wheels)
+            w_e = self.drivetrain.w_e
+            rpm = w_e / RPM
+            wt = []
+            for w in w_wheels:
+                # rolling resistance (static load share, smoothed Coulomb) and driveline drag [shortcut]
+                wt.append(0.25 * T_total - N_rr * math.tanh(w * r / 0.2) - d.wheel_damping * w)
+            self._wheel_torque = wt
+            # ---- hydraulics: velocity motors on boom, bucket, waist with force-limited torque
+            fs = self.force_scale(rpm)
+            flow = self.flow_scale(rpm)
+            # lift
+            _, arm_l = self.lift_kin.length_and_arm(q[0])
+            v = min(max(v_lift, -hyd.lift.v_retract * flow), hyd.lift.v_extend * flow)
+            qd_boom = v / arm_l
+            tau_boom = self.F_lift * fs * abs(arm_l)
+            # tilt through the Z-bar: the cylinder rate also depends on the boom's rate
+            _, dLq, dLth = self.zbar.partials(q[0], self._th(q[1]))
+            v = min(max(v_tilt, -hyd.tilt.v_retract * flow), hyd.tilt.v_extend * flow)
+            qd_bucket = (v - dLq * qd[0]) / dLth
+            tau_bucket = self.F_tilt * fs * abs(dLth)
+            # steer
+            _, arm_s = self.steer_kin.length_and_arm(q[2])
+            v = min(max(v_steer, -hyd.steer.v_retract * flow), hyd.steer.v_extend * flow)
+            qd_waist = v / arm_s
+            tau_waist = self.F_steer * fs * abs(arm_s)
+            bc.setJointMotorControlArray(body, self.j_hyd, bc.VELOCITY_CONTROL,
+                                         targetVelocities=[qd_boom, qd_bucket, qd_waist],
+                                         forces=[tau_boom, tau_bucket, tau_waist])
+            bc.setJointMotorControlArray(body, self.j_wheels, bc.TORQUE_CONTROL, forces=wt)
+            if self._wrench is not None:
+                pos = bc.getLinkState(body, self.j_bucket, computeForwardKinematics=1)[4]
+                bc.applyExternalForce(body, self.j_bucket, self._wrench[0], pos, bc.WORLD_FRAME)
+                bc.applyExternalTorque(body, self.j_bucket, self._wrench[1], bc.WORLD_FRAME)
+            bc.stepSimulation()
+            self._read_joints()
+            q, qd, tau = self.q, self.qd, self.tau
+            # ---- energy (work over this step with the post-step rates)
+            e = self.energy
+            e.lift += abs(tau[0] * qd[0]) * dt
+            e.tilt += abs(tau[1] * qd[1]) * dt
+            e.steer += abs(tau[2] * qd[2]) * dt
+            e.engine += max(self.drivetrain.T_engine, 0.0) * self.drivetrain.w_e * dt
+            # cylinder forces and velocities from the joint torques (virtual work)
+            _, arm_l = self.lift_kin.length_and_arm(q[0])
+            _, dLq, dLth = self.zbar.partials(q[0], self._th(q[1]))
+            _, arm_s = self.steer_kin.length_and_arm(q[2])
+            self._hyd_force = [tau[0] / arm_l, tau[1] / dLth, tau[2] / arm_s]
+            self._hyd_vel = [arm_l * qd[0], dLq * qd[0] + dLth * qd[1], arm_s * qd[2]]
+            # ---- events over the control interval
+            if not self._spin_since_mark and self.wheels_spinning():
+                self._spin_since_mark = True
+            if self.walls is not None:
+                c, f = self.wall_contact()
+                if c:
+                    self._contact_since_mark = True
+                    self._max_wall_force_since_mark = max(self._max_wall_force_since_mark, f)
+            self.time += dt
+            self.steps += 1
+
+    # ------------------------------------------------------------------ sensors
+    def cylinder_lengths(self) -> dict:
+        """Current lengths (m) of the lift, tilt and the two steering cylinders."""
+        q = self.q
+        ll, lr = self.steer_kin.lengths(q[2])
+        return {"lift": self.lift_kin.length(q[0]), "tilt": self.zbar.length(q[0], self._th(q[1])),
+                "steer_left": ll, "steer_right": lr}
+
+    def actuator_state(self) -> dict:
+        """Positions, velocities and forces of the actuated joints.
+
+        joint_pos / joint_vel / joint_torque: boom, bucket, waist (rad, rad/s, N m) and the four
+        wheels (front-left, front-right, rear-left, rear-right; angle, rad/s, applied drive torque).
+        cylinder_*: lift (pair), tilt, steer (equivalent cylinder) - length (m), velocity (m/s),
+        force (N, the group's total)."""
+        L = self.cylinder_lengths()
+        return {
+            "joint_pos": np.array(self.q[:7]), "joint_vel": np.array(self.qd[:7]),
+            "joint_torque": np.array(self.tau[:3] + list(self._wheel_torque)),
+            "cylinder_pos": np.array([L["lift"], L["tilt"], 0.5 * (L["steer_right"] - L["steer_left"])]),
+            "cylinder_vel": np.array(self._hyd_vel), "cylinder_force": np.array(self._hyd_force),
+        }
+
+    @property
+    def boom_angle(self) -> float:
+        return self.q[0]
+
+    @property
+    def bucket_angle(self) -> float:
+        return self.q[1]
+
+    @property
+    def articulation_angle(self) -> float:
+        return self.q[2]
+
+    def wheel_speeds(self) -> np.ndarray:
+        """Wheel spin rates (rad/s, + rolls forward): FL, FR, RL, RR."""
+        return np.array(self.qd[3:7])
+
+    def center_shaft_speed(self) -> float:
+        """Gearbox output (centre shaft) speed, rad/s: axle ratio x mean wheel speed (open diffs)."""
+        return self.cfg.drivetrain.axle_ratio * float(np.mean(self.qd[3:7]))
+
+    @property
+    def engine_rpm(self) -> float:
+        return self.drivetrain.rpm
+
+    def base_pose(self):
+        """(position, quaternion xyzw) of the rear frame's link frame (on the waist joint axis)."""
+        com, orn = self.bc.getBasePositionAndOrientation(self.body)
+        return np.array(com) - quat_to_matrix(orn) @ self._base_inertial_offset, np.array(orn)
+
+    def front_frame_pose(self):
+        ls = self.bc.getLinkState(self.body, self.j_waist, computeForwardKinematics=1)
+        return np.array(ls[4]), np.array(ls[5])
+
+    def base_velocity(self):
+        """(linear velocity of the rear frame's CoM, angular velocity), world frame."""
+        v, w = self.bc.getBaseVelocity(self.body)
+        return np.array(v), np.array(w)
+
+    def forward_speed(self) -> float:
+        """Speed of the rear frame along its heading (m/s)."""
+        v, _ = self.bc.getBaseVelocity(self.body)
+        _, orn = self.bc.getBasePositionAndOrientation(self.body)
+        m = self.bc.getMatrixFromQuaternion(orn)
+        return v[0] * m[0] + v[1] * m[3] + v[2] * m[6]
+
+    def wheel_slip(self) -> np.ndarray:
+        """Per wheel slip s = (w r - v) / max(|w r|, |v|, eps), v the wheel centre's ground speed
+        along the wheel's rolling direction (horizontal, perpendicular to its axle). FL, FR, RL, RR."""
+        r = self.cfg.chassis.wheel_radius
+        states = self.bc.getLinkStates(self.body, self.j_wheels, computeLinkVelocity=1, computeForwardKinematics=1)
+        out = np.empty(4)
+        for i, st in enumerate(states):
+            m = self.bc.getMatrixFromQuaternion(st[5])
+            ay = (m[1], m[4])  # axle (link y) in world xy
+            fwd = (ay[1], -ay[0])  # rolling direction: axle x up
+            n = math.hypot(*fwd) or 1.0
+            v = (st[6][0] * fwd[0] + st[6][1] * fwd[1]) / n
+            wr = self.qd[3 + i] * r
+            out[i] = (wr - v) / max(abs(wr), abs(v), 1e-3)
+            if max(abs(wr), abs(v)) < self.cfg.sensors.slip_min_speed:
+                out[i] = 0.0
+        return out
+
+    def wheels_spinning(self) -> bool:
+        """True when any wheel's |slip| exceeds `sensors.slip_threshold` (see wheel_slip)."""
+        return bool(np.any(np.abs(self.wheel_slip()) > self.cfg.sensors.slip_threshold))
+
+    def wall_contact(self):
+        """(in contact with a drift wall/roof/end wall, summed normal force in N)."""
+        if self.walls is None:
+            return False, 0.0
+        cps = self.bc.getContactPoints(self.body, self.walls)
+        if not cps:
+            return False, 0.0
+        return True, float(sum(c[9] for c in cps))
+
+    def lidar_rays(self):
+        """(origins (R,3), unit directions (R,3)) of the lidar rays, world frame. The sensor sits on
+        the front frame at `sensors.lidar_origin` (vehicle frame: rel. the waist's ground point);
+        rays lie in the front frame's horizontal plane at `lidar_angles_deg` (0 = straight ahead,
+        + = left)."""
+        pos, orn = self.front_frame_pose()
+        Rm = quat_to_matrix(orn)
+        o_local = np.array(self.cfg.sensors.lidar_origin) - np.array([0.0, 0.0, self.cfg.chassis.waist_height])
+        origin = pos + Rm @ o_local
+        a = np.radians(self.cfg.sensors.lidar_angles_deg)
+        dirs = (Rm @ np.stack([np.cos(a), np.sin(a), np.zeros_like(a)])).T
+        return np.repeat(origin[None], len(a), axis=0), dirs
+
+    def lidar(self) -> np.ndarray:
+        """Distances (m) along the lidar rays to the drift's walls/roof/face; `lidar_range` if no hit.
+        Hits on the vehicle itself are skipped (the ray is re-cast from just past the hit), so the
+        vehicle never shadows a ray. The muck pile is not a PyBullet body: the coupled world takes
+        the minimum of these distances and its own ray/heightfield intersections (`lidar_rays`)."""
+        origins, dirs = self.lidar_rays()
+        rng = self.cfg.sensors.lidar_range
+        out = np.full(len(dirs), rng)
+        start = np.zeros(len(dirs))
+        todo = list(range(len(dirs)))
+        for _ in range(4):
+            if not todo:
+                break
+            fr = [list(origins[i] + dirs[i] * start[i]) for i in todo]
+            to = [list(origins[i] + dirs[i] * rng) for i in todo]
+            res = self.bc.rayTestBatch(fr, to)
+            nxt = []
+            for i, h in zip(todo, res):
+                if h[0] < 0:
+                    continue
+                dist = start[i] + h[2] * (rng - start[i])
+                if h[0] == self.body:
+                    start[i] = dist + 1e-3
+                    nxt.append(i)
+                else:
+                    out[i] = dist
+            todo = nxt
+        return out
+
+    def bucket_pose(self):
+        """(position, quaternion xyzw) of the bucket link frame: origin on the boom-bucket pivot axis
+        (centre), x towards the cutting edge, z up when the bucket is flat. `bucket_geometry()` is
+        expressed in this frame."""
+        ls = self.bc.getLinkState(self.body, self.j_bucket, computeForwardKinematics=1)
+        return np.array(ls[4]), np.array(ls[5])
+
+    def bucket_velocity(self):
+        """(linear velocity of the bucket link frame origin, angular velocity), world frame."""
+        ls = self.bc.getLinkState(self.body, self.j_bucket, computeLinkVelocity=1, computeForwardKinematics=1)
+        v_com, w = np.array(ls[6]), np.array(ls[7])
+        r = np.array(ls[4]) - np.array(ls[0])  # from the CoM to the link frame origin
+        return v_com + np.cross(w, r), w
+
+    def bucket_geometry(self) -> ToolGeometry:
+        """The bucket as plates + inner-hull points + cutting edge, in the bucket link frame."""
+        return self.tool
+
+    def bucket_tip(self) -> np.ndarray:
+        """World position of the cutting edge's midpoint."""
+        pos, orn = self.bucket_pose()
+        a, b = (np.array(x) for x in self.tool.cutting_edge)
+        return pos + quat_to_matrix(orn) @ (0.5 * (a + b))
+
+    # ------------------------------------------------------------------ energy and events
+    def pop_control_step(self) -> dict:
+        """Work since the previous call (per group and the paper's p_w), whether any wheel span or a
+        wall was touched in that interval (checked every physics step) and the largest summed wall
+        normal force; then starts a new interval. Call once per control step."""
+        e, m = self.energy, self._energy_mark
+        out = {g: getattr(e, g) - getattr(m, g) for g in GROUPS}
+        out["p_w"] = out["tilt"] + out["lift"] + out["steer"] + out["engine"] / 5.0
+        out["wheel_spin"] = self._spin_since_mark
+        out["wall_contact"] = self._contact_since_mark
+        out["wall_force"] = self._max_wall_force_since_mark
+        self._energy_mark = Energy(**{g: getattr(e, g) for g in GROUPS})
+        self._spin_since_mark = False
+        self._contact_since_mark = False
+        self._max_wall_force_since_mark = 0.0
+        return out
+
+    def state_vector(self) -> np.ndarray:
+        """Every joint's position and velocity, the base pose and velocity, the engine speed and the
+        energy totals: for reproducibility checks."""
+        bc = self.bc
+        pos, orn = bc.getBasePositionAndOrientation(self.body)
+        v, w = bc.getBaseVelocity(self.body)
+        e = self.energy
+        return np.array(list(pos) + list(orn) + list(v) + list(w) + self.q + self.qd
+                        + [self.drivetrain.w_e, e.tilt, e.lift, e.steer, e.engine])
+
+    def structure(self) -> dict:
+        """What was actually built (see docs/vehicle.md)."""
+        nj = self.bc.getNumJoints(self.body)
+        return {"bodies": nj + 1, "joints": nj, "revolute": nj, "prismatic": 0, "closed_loops": 0,
+                "actuated_joints": 7, "hydraulic_cylinders_modelled": 5,
+                "mass_kg": sum(self.bc.getDynamicsInfo(self.body, j)[0] for j in range(-1, nj)),
+                "bucket_volume_m3": self.bucket_volume}
+
+    def close(self) -> None:
+        try:
+            self.bc.disconnect()
+        except Exception:
+            pass
+
+    def __del__(self):
+        self.close()
