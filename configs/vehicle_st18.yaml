@@ -53,7 +53,7 @@ hydraulics:
   flow_scale_rpm: [0.0, 2100.0, 2400.0]
   flow_scale: [0.0, 1.0, 1.0]            # [ours] pump flow ~ engine speed
   lift: {count: 2, bore: 0.205, v_extend: 0.116, v_retract: 0.195}   # raise ~7.5 s, lower ~4.5 s [approx]
-  tilt: {count: 1, bore: 0.22, v_extend: 0.38, v_retract: 0.46}      # dump ~2.5 s [approx]
+  tilt: {count: 1, bore: 0.24, v_extend: 0.38, v_retract: 0.46}      # dump ~2.5 s [approx]
   steer: {count: 2, bore: 0.13, v_extend: 0.20, v_retract: 0.20}     # [ours]
   lift_frame_pin: [-0.3, -1.3]
   lift_boom_pin: [1.8, -0.6]
@@ -83,8 +83,8 @@ converter:
   capacity: [1.0, 1.0, 0.95, 0.8, 0.55, 0.3, 0.0]
 
 drivetrain:
-  gears: [5.50, 3.10, 1.83, 1.13]          # [ours] fitted to top_speed_kmh
-  reverse_gears: [5.50, 3.10, 1.83, 1.13]
+  gears: [6.23, 3.47, 1.98, 1.19]          # [ours] fitted to top_speed_kmh (measured, flat floor)
+  reverse_gears: [6.23, 3.47, 1.98, 1.19]
   axle_ratio: 26.0
   efficiency: 0.90
   rolling_resistance: 0.02
@@ -93,7 +93,7 @@ drivetrain:
 
 tyre:
   stiffness: 2.0e6           # N/m [approx]
-  damping: 1.0e5             # N s/m [ours]
+  damping: 5.0e4             # N s/m [ours]
   friction: 1.0
 
 sensors:

@@ -119,7 +119,7 @@ class HydraulicsConfig:
     flow_scale_rpm: List[float] = field(default_factory=lambda: [0.0, 2100.0, 2400.0])
     flow_scale: List[float] = field(default_factory=lambda: [0.0, 1.0, 1.0])
     lift: CylinderConfig = field(default_factory=lambda: CylinderConfig(2, 0.205, 0.116, 0.195))
-    tilt: CylinderConfig = field(default_factory=lambda: CylinderConfig(1, 0.22, 0.38, 0.46))
+    tilt: CylinderConfig = field(default_factory=lambda: CylinderConfig(1, 0.24, 0.38, 0.46))
     steer: CylinderConfig = field(default_factory=lambda: CylinderConfig(2, 0.13, 0.20, 0.20))
     # pins, (x, z) relative to the boom pivot on the front frame (lift_frame, tilt_frame), on the
     # boom at its lowest pose (lift_boom, zbar_*), [ours; strokes follow from them, see docs]
@@ -189,8 +189,8 @@ class ConverterConfig:
 
 @dataclass
 class DrivetrainConfig:
-    gears: List[float] = field(default_factory=lambda: [5.50, 3.10, 1.83, 1.13])  # gearbox ratios, 1st..4th [ours, fitted to top speeds]
-    reverse_gears: List[float] = field(default_factory=lambda: [5.50, 3.10, 1.83, 1.13])  # [approx: 4 reverse like forward]
+    gears: List[float] = field(default_factory=lambda: [6.23, 3.47, 1.98, 1.19])  # gearbox ratios, 1st..4th [ours, fitted to top speeds]
+    reverse_gears: List[float] = field(default_factory=lambda: [6.23, 3.47, 1.98, 1.19])  # [approx: 4 reverse like forward]
     axle_ratio: float = 26.0        # differential x planetary hub reduction [approx]
     efficiency: float = 0.90        # gearbox + axles mechanical efficiency (on drive torque) [approx]
     rolling_resistance: float = 0.02  # coefficient on a mine floor [approx]
@@ -209,7 +209,7 @@ class DrivetrainConfig:
 @dataclass
 class TyreConfig:
     stiffness: float = 2.0e6        # N/m, vertical per tyre [approx 29.5R29 class]
-    damping: float = 1.0e5          # N s/m [ours, ~0.3 of critical at 12.5 t]
+    damping: float = 5.0e4          # N s/m [ours, ~0.5 of critical on the 1.1 t wheel]
     friction: float = 1.0           # PyBullet multiplies it with the floor's friction [ours]
 
     def __post_init__(self):

@@ -27,7 +27,7 @@ from lhd_common.geometry import ToolGeometry, quat_to_matrix
 from .config import VehicleConfig, load_vehicle_config
 from .drivetrain import RPM, Drivetrain, Table
 from .kinematics import LiftKinematics, SteerKinematics, ZBarKinematics
-from .model import LINKS, WHEELS, bucket_tool_geometry, bucket_volume, write_urdf
+from .model import HUBS, LINKS, WHEELS, bucket_tool_geometry, bucket_volume, write_urdf
 from .world import build_floor, build_walls
 
 GROUPS = ("tilt", "lift", "steer", "engine")
@@ -122,7 +122,9 @@ class Loader:
             pose = [float(v + rng.uniform(-n, n)) for v, n in zip(pose, cfg.start_noise)]
         self.start_pose = pose
         x, y, yaw = pose
-        z = cfg.chassis.waist_height + 0.02  # tyres settle onto the floor
+        fa = cfg.mass.front_axle_load_fraction
+        sag = 0.5 * cfg.mass.total * cfg.gravity / (2 * cfg.tyre.stiffness)
+        z = cfg.chassis.waist_height - sag + 0.005  # tyres settle onto the floor
         self.body = bc.loadURDF(self.urdf_path, [x, y, z], bc.getQuaternionFromEuler([0, 0, yaw]),
                                 flags=bc.URDF_USE_INERTIA_FROM_FILE)
         names = {bc.getJointInfo(self.body, j)[12].decode(): j for j in range(bc.getNumJoints(self.body))}
@@ -133,7 +135,9 @@ class Loader:
         self.j_osc = self.link["rear_axle"]
         self.j_wheels = [self.link[n] for n in WHEELS]
         self.j_hyd = [self.j_boom, self.j_bucket, self.j_waist]
-        self.j_all = self.j_hyd + self.j_wheels + [self.j_osc]
+        self.j_tyres = [self.link[n] for n in HUBS]
+        self.j_all = self.j_hyd + self.j_wheels + [self.j_osc] + self.j_tyres
+        self.j_torque = self.j_wheels + self.j_tyres
         nj = bc.getNumJoints(self.body)
         bc.resetJointState(self.body, self.j_boom, math.radians(cfg.start_boom_deg))
         bc.resetJointState(self.body, self.j_bucket, math.radians(cfg.start_bucket_deg))
@@ -146,8 +150,17 @@ class Loader:
         t = cfg.tyre
         for j in self.j_wheels:
             bc.changeDynamics(self.body, j, lateralFriction=t.friction, rollingFriction=0.0, spinningFriction=0.0,
-                              contactStiffness=t.stiffness / 4.0, contactDamping=t.damping / 4.0)
-        # Bullet's cylinder-plane manifold holds 4 points per tyre: per-point stiffness = tyre / 4
+)
+        # static tyre deflection from the axle loads (so that the machine starts near equilibrium)
+        W = self.mass_layout.total_mass * cfg.gravity
+        fa = cfg.mass.front_axle_load_fraction
+        self._tyre_preload = [0.5 * fa * W / t.stiffness] * 2 + [0.5 * (1 - fa) * W / t.stiffness] * 2
+        for j, d0 in zip(self.j_tyres, self._tyre_preload):
+            bc.resetJointState(self.body, j, d0)
+        # joint limits (stroke ends, articulation stops) must hold against the full cylinder force
+        for j in self.j_hyd + [self.j_osc] + self.j_tyres:
+            bc.changeDynamics(self.body, j, jointLimitForce=1.0e9)
+        self._limits = [bc.getJointInfo(self.body, j)[8:10] for j in self.j_hyd]
         # the passive rear-axle oscillation gets a little damping
         bc.changeDynamics(self.body, self.j_osc, jointDamping=2.0e4)
         self.drivetrain.reset()
@@ -239,6 +252,9 @@ class Loader:
                 # rolling resistance (static load share, smoothed Coulomb) and driveline drag [shortcut]
                 wt.append(0.25 * T_total - N_rr * math.tanh(w * r / 0.2) - d.wheel_damping * w)
             self._wheel_torque = wt
+            k_t, c_t = cfg.tyre.stiffness, cfg.tyre.damping
+            for i in range(4):  # tyre spring-damper on the hub joints (+ = compressed)
+                wt.append(-k_t * q[8 + i] - c_t * qd[8 + i])
             # ---- hydraulics: velocity motors on boom, bucket, waist with force-limited torque
             fs = self.force_scale(rpm)
             flow = self.flow_scale(rpm)
@@ -257,10 +273,16 @@ class Loader:
             v = min(max(v_steer, -hyd.steer.v_retract * flow), hyd.steer.v_extend * flow)
             qd_waist = v / arm_s
             tau_waist = self.F_steer * fs * abs(arm_s)
+            # a cylinder at its stroke end cannot move further: the joint stops there
+            tv = [qd_boom, qd_bucket, qd_waist]
+            for i in range(3):
+                lo, hi = self._limits[i]
+                if (q[i] >= hi and tv[i] > 0.0) or (q[i] <= lo and tv[i] < 0.0):
+                    tv[i] = 0.0
             bc.setJointMotorControlArray(body, self.j_hyd, bc.VELOCITY_CONTROL,
-                                         targetVelocities=[qd_boom, qd_bucket, qd_waist],
+                                         targetVelocities=tv,
                                          forces=[tau_boom, tau_bucket, tau_waist])
-            bc.setJointMotorControlArray(body, self.j_wheels, bc.TORQUE_CONTROL, forces=wt)
+            bc.setJointMotorControlArray(body, self.j_torque, bc.TORQUE_CONTROL, forces=wt)
             if self._wrench is not None:
                 pos = bc.getLinkState(body, self.j_bucket, computeForwardKinematics=1)[4]
                 bc.applyExternalForce(body, self.j_bucket, self._wrench[0], pos, bc.WORLD_FRAME)
@@ -309,7 +331,7 @@ class Loader:
         L = self.cylinder_lengths()
         return {
             "joint_pos": np.array(self.q[:7]), "joint_vel": np.array(self.qd[:7]),
-            "joint_torque": np.array(self.tau[:3] + list(self._wheel_torque)),
+            "joint_torque": np.array(self.tau[:3] + list(self._wheel_torque[:4])),
             "cylinder_pos": np.array([L["lift"], L["tilt"], 0.5 * (L["steer_right"] - L["steer_left"])]),
             "cylinder_vel": np.array(self._hyd_vel), "cylinder_force": np.array(self._hyd_force),
         }
@@ -484,12 +506,34 @@ class Loader:
                         + [self.drivetrain.w_e, e.tilt, e.lift, e.steer, e.engine])
 
     def structure(self) -> dict:
-        """What was actually built (see docs/vehicle.md)."""
-        nj = self.bc.getNumJoints(self.body)
-        return {"bodies": nj + 1, "joints": nj, "revolute": nj, "prismatic": 0, "closed_loops": 0,
-                "actuated_joints": 7, "hydraulic_cylinders_modelled": 5,
-                "mass_kg": sum(self.bc.getDynamicsInfo(self.body, j)[0] for j in range(-1, nj)),
-                "bucket_volume_m3": self.bucket_volume}
+        """What was actually built (see docs/vehicle.md, "Structure")."""
+        bc = self.bc
+        nj = bc.getNumJoints(self.body)
+        types = [bc.getJointInfo(self.body, j)[2] for j in range(nj)]
+        return {"bodies": nj + 1, "joints": nj,
+                "revolute": sum(t == bc.JOINT_REVOLUTE for t in types),
+                "prismatic": sum(t == bc.JOINT_PRISMATIC for t in types),
+                "closed_loops": 0,
+                # boom, bucket, waist (hydraulic, through 5 modelled cylinders) + 4 driven wheels
+                "actuated_joints": 7, "hydraulic_cylinders": 5, "sprung_tyre_joints": 4,
+                "mass_kg": sum(bc.getDynamicsInfo(self.body, j)[0] for j in range(-1, nj)),
+                "bucket_volume_m3": round(self.bucket_volume, 3)}
+
+    def add_static_box(self, center, half_extents, friction: float = 0.6) -> int:
+        """A fixed box obstacle in this world (tests, rigs); returns its body id."""
+        bc = self.bc
+        s = bc.createCollisionShape(bc.GEOM_BOX, halfExtents=[float(v) for v in half_extents])
+        b = bc.createMultiBody(0, s, -1, [float(v) for v in center], [0, 0, 0, 1])
+        bc.changeDynamics(b, -1, lateralFriction=friction)
+        return b
+
+    def anchor_rear_frame(self) -> int:
+        """Fix the rear frame to the world where it is (a test rig, e.g. for breakout force)."""
+        pos, orn = self.bc.getBasePositionAndOrientation(self.body)
+        cid = self.bc.createConstraint(self.body, -1, -1, -1, self.bc.JOINT_FIXED, [0, 0, 0], [0, 0, 0], pos,
+                                       childFrameOrientation=orn)
+        self.bc.changeConstraint(cid, maxForce=1.0e10)
+        return cid
 
     def close(self) -> None:
         try:

@@ -1,15 +1,20 @@
 """The ST18 multibody, written as a URDF from `VehicleConfig`, plus its mass properties and
 the bucket as a `ToolGeometry`.
 
-Tree (PyBullet: base + 8 links, 8 joints):
+Tree (PyBullet: base + 12 links, 12 joints):
 
     rear_frame (base, frame at the waist joint)
     |-- waist (revolute z, +- articulation limit)      -> front_frame
-    |   |-- front_left_axle / front_right_axle (continuous y) -> wheels
+    |   |-- front_{left,right}_tyre (prismatic z, tyre spring-damper) -> hub
+    |   |   `-- front_{left,right}_axle (continuous y)  -> wheel
     |   `-- boom_joint (revolute, axis -y: + raises)   -> boom
     |       `-- bucket_joint (revolute, axis -y: + curls) -> bucket
     `-- rear_oscillation (revolute x, +- 8 deg, passive) -> rear_axle
-        `-- rear_left_axle / rear_right_axle (continuous y) -> wheels
+        `-- rear_{left,right}_tyre (prismatic z) -> hub -> rear_{left,right}_axle (continuous y) -> wheel
+
+The tyres' vertical compliance is the prismatic "tyre" joint between the frame/axle and the
+wheel hub (a spring-damper applied in Python every step); the tyre-floor contact itself is
+rigid (Bullet's soft contacts make a rolling cylinder accelerate by itself, see docs).
 
 Each link's frame sits on its joint axis; inertial frames sit at the body's centre of mass.
 """
@@ -24,9 +29,13 @@ import numpy as np
 from lhd_common.geometry import BoxPart, ToolGeometry
 from .config import VehicleConfig
 
-LINKS = ["front_frame", "front_left_wheel", "front_right_wheel", "boom", "bucket",
-         "rear_axle", "rear_left_wheel", "rear_right_wheel"]
 WHEELS = ["front_left_wheel", "front_right_wheel", "rear_left_wheel", "rear_right_wheel"]
+HUBS = [w.replace("wheel", "hub") for w in WHEELS]
+LINKS = ["front_frame", "boom", "bucket", "rear_axle"] + HUBS + WHEELS
+
+
+TYRE_TRAVEL = 0.2  # m, maximum tyre deflection (the joint's upper limit) [ours]
+HUB_MASS = 150.0  # kg of each wheel's mass put on its hub (the sprung-tyre joint's child) [ours]
 
 
 def _box_inertia(m, sx, sy, sz):
@@ -103,7 +112,8 @@ class MassLayout:
         for n in WHEELS:
             x = 0.5 * wb if n.startswith("front") else -0.5 * wb
             y = 0.5 * ch.track if "left" in n else -0.5 * ch.track
-            self.bodies[n] = (m.wheel, np.array([x, y, r]))
+            self.bodies[n] = (m.wheel - HUB_MASS, np.array([x, y, r]))
+            self.bodies[n.replace("wheel", "hub")] = (HUB_MASS, np.array([x, y, r]))
         # solve the rear frame CoM x from the static axle-load split (axles at +-wb/2)
         M = m.total
         moment = sum(mi * (c[0] + 0.5 * wb) for mi, c in self.bodies.values())
@@ -156,11 +166,15 @@ def build_urdf(cfg: VehicleConfig) -> tuple[str, MassLayout]:
     # rear axle
     parts.append('<link name="rear_axle">' + inertial("rear_axle", rear_axle_origin, (0.6, tr - ch.wheel_width, 0.6))
                  + box((0, 0, 0), (0.6, tr - ch.wheel_width, 0.6)) + "</link>")
-    # wheels: cylinders about y (URDF cylinders run along z: roll by pi/2)
+    # hubs (carry the tyre spring) and wheels: cylinders about y (URDF cylinders run along z)
+    for n in HUBS:
+        mass = lay.bodies[n][0]
+        parts.append(f'<link name="{n}"><inertial><origin xyz="0 0 0"/><mass value="{mass:.6g}"/>'
+                     f'<inertia ixx="10" iyy="10" izz="10" ixy="0" ixz="0" iyz="0"/></inertial></link>')
     for n in WHEELS:
         mass, com = lay.bodies[n]
-        ia = 0.6 * mass * r * r  # tyre mass sits near the rim [approx]
-        it = mass * (3 * r * r + ch.wheel_width ** 2) / 12.0
+        ia = 0.6 * cfg.mass.wheel * r * r  # tyre mass sits near the rim [approx]
+        it = max(mass * (3 * r * r + ch.wheel_width ** 2) / 12.0, 0.55 * ia)  # valid inertia tensor
         g = (f'<origin xyz="0 0 0" rpy="{math.pi / 2:.9f} 0 0"/>'
              f'<geometry><cylinder radius="{r:.6g}" length="{ch.wheel_width:.6g}"/></geometry>')
         parts.append(f'<link name="{n}"><inertial><origin xyz="0 0 0"/><mass value="{mass:.6g}"/>'
@@ -179,15 +193,20 @@ def build_urdf(cfg: VehicleConfig) -> tuple[str, MassLayout]:
     bk_lo, bk_hi = (math.radians(v) for v in ch.bucket_range_deg)
     J = [
         joint("waist", "revolute", "rear_frame", "front_frame", (0, 0, 0), (0, 0, 1), -art, art),
-        joint("front_left_axle", "continuous", "front_frame", "front_left_wheel",
-              np.array([0.5 * wb, 0.5 * tr, r]) - waist, (0, 1, 0)),
-        joint("front_right_axle", "continuous", "front_frame", "front_right_wheel",
-              np.array([0.5 * wb, -0.5 * tr, r]) - waist, (0, 1, 0)),
+        joint("front_left_tyre", "prismatic", "front_frame", "front_left_hub",
+              np.array([0.5 * wb, 0.5 * tr, r]) - waist, (0, 0, 1), -0.1, TYRE_TRAVEL),
+        joint("front_right_tyre", "prismatic", "front_frame", "front_right_hub",
+              np.array([0.5 * wb, -0.5 * tr, r]) - waist, (0, 0, 1), -0.1, TYRE_TRAVEL),
+        joint("front_left_axle", "continuous", "front_left_hub", "front_left_wheel", (0, 0, 0), (0, 1, 0)),
+        joint("front_right_axle", "continuous", "front_right_hub", "front_right_wheel", (0, 0, 0), (0, 1, 0)),
         joint("boom_joint", "revolute", "front_frame", "boom", bp - waist, (0, -1, 0), 0.0, math.radians(ch.boom_range_deg)),
         joint("bucket_joint", "revolute", "boom", "bucket", ep - bp, (0, -1, 0), bk_lo, bk_hi),
         joint("rear_oscillation", "revolute", "rear_frame", "rear_axle", rear_axle_origin - waist, (1, 0, 0), -osc, osc),
-        joint("rear_left_axle", "continuous", "rear_axle", "rear_left_wheel", (0, 0.5 * tr, 0), (0, 1, 0)),
-        joint("rear_right_axle", "continuous", "rear_axle", "rear_right_wheel", (0, -0.5 * tr, 0), (0, 1, 0)),
+        joint("rear_left_tyre", "prismatic", "rear_axle", "rear_left_hub", (0, 0.5 * tr, 0), (0, 0, 1), -0.1, TYRE_TRAVEL),
+        joint("rear_right_tyre", "prismatic", "rear_axle", "rear_right_hub", (0, -0.5 * tr, 0), (0, 0, 1), -0.1,
+              TYRE_TRAVEL),
+        joint("rear_left_axle", "continuous", "rear_left_hub", "rear_left_wheel", (0, 0, 0), (0, 1, 0)),
+        joint("rear_right_axle", "continuous", "rear_right_hub", "rear_right_wheel", (0, 0, 0), (0, 1, 0)),
     ]
     urdf = '<?xml version="1.0"?><robot name="scooptram_st18">' + "".join(parts) + "".join(J) + "</robot>"
     return urdf, lay

@@ -1,0 +1,49 @@
+"""`lhd bench vehicle`: physics steps per second of the loader alone (one core), as one JSON line.
+
+The machine drives in the drift in 1st gear at part throttle while lifting, tilting and steering
+back and forth (commands change every 4 physics steps, as with 16 Hz control at dt = 1/64 s).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import time
+
+
+def run(steps: int = 4000, world: str = "drift") -> dict:
+    from .loader import Loader
+    L = Loader(world=world)
+    t_build = time.perf_counter()
+    L.reset()
+    t_build = time.perf_counter() - t_build
+    n = 0
+    t0 = time.perf_counter()
+    while n < steps:
+        k = n // 4
+        s = math.sin(0.05 * k)
+        L.set_command(0.4, 0.1 * s, 0.2 * math.cos(0.07 * k), 0.1 * s)
+        L.step_physics(4)
+        L.pop_control_step()
+        n += 4
+    wall = time.perf_counter() - t0
+    return {"bench": "vehicle", "physics_steps_per_s": round(n / wall, 1), "steps": n, "dt": L.dt,
+            "sim_time_s": round(n * L.dt, 3), "realtime_factor": round(n * L.dt / wall, 1),
+            "reset_s": round(t_build, 4), "world": world, "structure": {k: v for k, v in L.structure().items()
+                                                                          if k in ("bodies", "joints")},
+            "cpu": platform.processor() or platform.machine(), "load_avg_1min": round(os.getloadavg()[0], 2)}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="lhd bench vehicle", description=__doc__)
+    ap.add_argument("--steps", type=int, default=4000)
+    ap.add_argument("--world", choices=["drift", "flat"], default="drift")
+    a = ap.parse_args(argv)
+    print(json.dumps(run(a.steps, a.world)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
