@@ -31,6 +31,8 @@ from .model import HUBS, LINKS, WHEELS, bucket_tool_geometry, bucket_volume, wri
 from .world import build_floor, build_walls
 
 GROUPS = ("tilt", "lift", "steer", "engine")
+VEHICLE_GROUP = 4            # collision filter group of every vehicle link (static bodies: 2, dynamic: 1)
+RAY_MASK = 0xFFFF & ~VEHICLE_GROUP  # lidar rays see everything but the vehicle
 
 
 @dataclass
@@ -145,6 +147,7 @@ class Loader:
         bc.setJointMotorControlArray(self.body, list(range(nj)), bc.VELOCITY_CONTROL, targetVelocities=[0.0] * nj,
                                      forces=[0.0] * nj)
         for j in range(-1, nj):
+            bc.setCollisionFilterGroupMask(self.body, j, VEHICLE_GROUP, 0xFFFF)
             bc.changeDynamics(self.body, j, linearDamping=0.0, angularDamping=0.0, lateralFriction=0.6,
                               restitution=0.0)
         t = cfg.tyre
@@ -427,32 +430,14 @@ class Loader:
 
     def lidar(self) -> np.ndarray:
         """Distances (m) along the lidar rays to the drift's walls/roof/face; `lidar_range` if no hit.
-        Hits on the vehicle itself are skipped (the ray is re-cast from just past the hit), so the
-        vehicle never shadows a ray. The muck pile is not a PyBullet body: the coupled world takes
+        The vehicle's links are in their own collision group (VEHICLE_GROUP) that the rays' filter
+        mask excludes, so a ray never hits the vehicle, even when it starts inside the raised bucket. The muck pile is not a PyBullet body: the coupled world takes
         the minimum of these distances and its own ray/heightfield intersections (`lidar_rays`)."""
         origins, dirs = self.lidar_rays()
         rng = self.cfg.sensors.lidar_range
-        out = np.full(len(dirs), rng)
-        start = np.zeros(len(dirs))
-        todo = list(range(len(dirs)))
-        for _ in range(4):
-            if not todo:
-                break
-            fr = [list(origins[i] + dirs[i] * start[i]) for i in todo]
-            to = [list(origins[i] + dirs[i] * rng) for i in todo]
-            res = self.bc.rayTestBatch(fr, to)
-            nxt = []
-            for i, h in zip(todo, res):
-                if h[0] < 0:
-                    continue
-                dist = start[i] + h[2] * (rng - start[i])
-                if h[0] == self.body:
-                    start[i] = dist + 1e-3
-                    nxt.append(i)
-                else:
-                    out[i] = dist
-            todo = nxt
-        return out
+        res = self.bc.rayTestBatch([list(o) for o in origins], [list(o + d * rng) for o, d in zip(origins, dirs)],
+                                   collisionFilterMask=RAY_MASK)
+        return np.array([h[2] * rng if h[0] >= 0 else rng for h in res])
 
     def bucket_pose(self):
         """(position, quaternion xyzw) of the bucket link frame: origin on the boom-bucket pivot axis
