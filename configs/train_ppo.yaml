@@ -4,7 +4,7 @@
 kind: ppo
 seed: 4
 out_dir: runs/ppo
-env: {id: lhd/Mucking-v0, kwargs: {}}
+env: {id: "hrl.ppo:make_lhd_vec_env", kwargs: {num_envs: 2, config: env}}
 ppo_iterations: 5000
 ppo:
   vec_env: {num_envs: 2, loadings_per_pile: 20}

@@ -5,7 +5,9 @@
 kind: options
 seed: 1
 out_dir: runs/stage1
-env: {id: lhd/Mucking-v0, kwargs: {}}
+# hrl replaces the pile itself (the curriculum's loadings per pile): the env's own replacement rule
+# (pile.loadings_per_pile) is pushed out of the way; generations are still saved every 10 loadings.
+env: {id: lhd/Mucking-v0, kwargs: {config: env, overrides: {pile: {loadings_per_pile: 1000000}}}}
 total_steps: 30000000
 checkpoint_every: 200          # loadings
 log_every: 1000

@@ -4,7 +4,9 @@
 kind: options
 seed: 2
 out_dir: runs/stage2
-env: {id: lhd/Mucking-v0, kwargs: {}}
+# hrl replaces the pile itself (the curriculum's loadings per pile): the env's own replacement rule
+# (pile.loadings_per_pile) is pushed out of the way; generations are still saved every 10 loadings.
+env: {id: lhd/Mucking-v0, kwargs: {config: env, overrides: {pile: {loadings_per_pile: 1000000}}}}
 total_loadings: 20000
 checkpoint_every: 100
 high_level: mpa

@@ -16,7 +16,7 @@ def train_main(argv: list[str]) -> int:
     p.add_argument("--out", help="output directory (overrides out_dir)")
     p.add_argument("--seed", type=int)
     p.add_argument("--no-progress", action="store_true")
-    a = p.parse_args(argv)
+    a = p.parse_intermixed_args(argv)
     from hrl.config import load_train_config, parse_overrides
     try:
         ov = parse_overrides(a.overrides)
@@ -75,8 +75,6 @@ def eval_main(argv: list[str]) -> int:
                      ("seed", a.seed)):
         if val is not None:
             ov[key] = val
-    if a.env:
-        ov["env"] = {"id": a.env}
     if a.no_progress:
         ov["progress"] = False
     try:
@@ -86,6 +84,12 @@ def eval_main(argv: list[str]) -> int:
                 src = str(config_path("eval"))
             except ConfigError:
                 src = None
+        if a.env:  # a different env: the config file's env kwargs belong to its env, drop them
+            from omegaconf import OmegaConf
+            data = OmegaConf.to_container(OmegaConf.load(config_path(src)), resolve=True) if src else {}
+            data = dict(data or {})
+            data["env"] = {"id": a.env}
+            src = data
         cfg = load_eval_config(src, ov)
     except ConfigError as e:
         print(f"lhd eval: {e}", file=sys.stderr)

@@ -205,6 +205,10 @@ def load_train_config(source, overrides: dict | None = None) -> TrainConfig:
     data, where = _raw(source)
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: a train config must be a mapping")
+    overrides = dict(overrides or {})
+    env_ov = overrides.get("env")
+    if isinstance(env_ov, dict) and "id" in env_ov:  # another env: the file's env kwargs belong to its env
+        data["env"] = overrides.pop("env")
     for k in ("ma", "mpa"):
         if isinstance(data.get(k), dict):
             data[k] = _preset_layer(data[k], f"{where}: {k}")

@@ -3,19 +3,24 @@
 Two levels, each a tiny protocol:
 
     loading level (the MA's job)              position level (the MPA's job)
-      reset(target_y: float) -> None            seed(seed: int) -> None
-      act(obs, info: dict) -> action            choose_position(pile_image) -> y [m]
+      reset(target_y: float) -> None            seed(seed: int) -> None            (optional)
+      act(obs) -> action                        choose_position(pile_image) -> y [m]
+      bind(env) -> self        (optional)       bind(env) -> self                  (optional)
+
+`bind(env)` is called with the loading env after every `env.reset` (loading level) or pile reset
+(position level), so scripted controllers can read privileged measurements (the ALC does).
 
 Loading-level specs (`--ma`):
     sac:PATH          a SAC MA: PATH is `ma_policy.pt`, a run directory holding it, or a run checkpoint
     ppo:PATH          an rsl-rl PPO actor written by `lhd train` kind ppo (`ppo_policy.pt` or its run dir)
-    alc:CONFIG        the admittance controller: `lhd_taichi.alc.make_controller(CONFIG)`
+    alc[:CONFIG]      the admittance controller `lhd_taichi.alc.ALC(CONFIG)` (default configs/alc.yaml)
     py:MOD:FN[:ARG]   any factory `FN(ARG)` / `FN()` returning an object with reset/act (stand-ins)
 
 Position-level specs (`--positions`):
     mpa:PATH | sac:PATH   a SAC MPA (`mpa_policy.pt`, a run dir or checkpoint), deterministic
     random                uniform in the target range (the paper's controllers B and C)
     fixed:Y               always Y metres (e.g. fixed:0.0, the drift centre)
+    edge[:CONFIG]         the ALC's scripted choice: where the pile edge sticks out farthest
     py:MOD:FN[:ARG]       any factory returning an object with choose_position (and optionally seed)
 """
 from __future__ import annotations
@@ -61,7 +66,7 @@ class SacLoading:
     def reset(self, target_y: float) -> None:
         pass
 
-    def act(self, obs, info=None) -> np.ndarray:
+    def act(self, obs) -> np.ndarray:
         return self.agent.act(self.agent.encode(obs), deterministic=True)
 
 
@@ -74,7 +79,7 @@ class PpoLoading:
         pass
 
     @torch.no_grad()
-    def act(self, obs, info=None) -> np.ndarray:
+    def act(self, obs) -> np.ndarray:
         return self.actor(self.to_obs(obs))[0].cpu().numpy().astype(np.float32)
 
 
@@ -115,6 +120,36 @@ class FixedPosition:
         return self.y
 
 
+class EdgePosition:
+    """The ALC's position rule (lhd_taichi.alc.ALC.choose_position, mode "edge"); needs the bound env."""
+
+    def __init__(self, alc, yrange):
+        self.alc, self.yrange, self.env = alc, yrange, None
+
+    def bind(self, env):
+        self.env = env
+        return self
+
+    def seed(self, seed: int) -> None:
+        pass
+
+    def choose_position(self, pile_image) -> float:
+        if self.env is None:
+            raise RuntimeError("EdgePosition needs bind(env) before choose_position")
+        a = float(np.asarray(self.alc.choose_position(env=self.env)).reshape(-1)[0])
+        return to_target(a, self.yrange)
+
+
+def _alc_module(spec: str):
+    try:
+        from lhd_taichi import alc  # lazily: the simulator's package
+    except ImportError as e:
+        raise ValueError(f"'{spec}': the admittance controller (lhd_taichi.alc) is not available: {e}") from None
+    if not hasattr(alc, "ALC"):
+        raise ValueError(f"'{spec}': lhd_taichi.alc has no ALC class (see docs/hrl.md)")
+    return alc
+
+
 def _py(spec_rest: str):
     parts = spec_rest.split(":")
     if len(parts) < 2:
@@ -130,20 +165,14 @@ def load_loading_controller(spec: str, device: str = "cpu"):
     if kind == "ppo":
         return PpoLoading(rest, device)
     if kind == "alc":
-        try:
-            from lhd_taichi import alc  # lazily: the simulator's package
-        except ImportError as e:
-            raise ValueError(f"'{spec}': the admittance controller (lhd_taichi.alc) is not available: {e}") from None
-        if not hasattr(alc, "make_controller"):
-            raise ValueError(f"'{spec}': lhd_taichi.alc has no make_controller(config_path) (see docs/hrl.md)")
-        return alc.make_controller(rest or None)
+        return _alc_module(spec).ALC(rest or None)
     if kind == "py":
         ctl = _py(rest)
         for m in ("reset", "act"):
             if not callable(getattr(ctl, m, None)):
                 raise TypeError(f"'{spec}' built a {type(ctl).__name__} without {m}()")
         return ctl
-    raise ValueError(f"unknown loading controller spec '{spec}' (sac:PATH, ppo:PATH, alc:CONFIG, py:MOD:FN)")
+    raise ValueError(f"unknown loading controller spec '{spec}' (sac:PATH, ppo:PATH, alc[:CONFIG], py:MOD:FN)")
 
 
 def load_position_controller(spec: str, yrange, device: str = "cpu"):
@@ -158,9 +187,12 @@ def load_position_controller(spec: str, yrange, device: str = "cpu"):
         except ValueError:
             raise ValueError(f"'{spec}': fixed:Y needs a number of metres, got '{rest}'") from None
         return FixedPosition(y, yrange)
+    if kind == "edge":
+        return EdgePosition(_alc_module(spec).ALC(rest or None, position_mode="edge",
+                                                  target_range=max(abs(yrange[0]), abs(yrange[1]))), yrange)
     if kind == "py":
         ctl = _py(rest)
         if not callable(getattr(ctl, "choose_position", None)):
             raise TypeError(f"'{spec}' built a {type(ctl).__name__} without choose_position()")
         return ctl
-    raise ValueError(f"unknown position controller spec '{spec}' (mpa:PATH, random, fixed:Y, py:MOD:FN)")
+    raise ValueError(f"unknown position controller spec '{spec}' (mpa:PATH, random, fixed:Y, edge, py:MOD:FN)")

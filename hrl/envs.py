@@ -46,7 +46,7 @@ def make_env(spec: EnvSpec) -> gym.Env:
     kwargs = dict(spec.kwargs)
     if ":" in spec.id and "/" not in spec.id.split(":")[0]:
         env = resolve_callable(spec.id)(**kwargs)
-        if spec.max_episode_steps:
+        if spec.max_episode_steps and isinstance(env, gym.Env):
             env = gym.wrappers.TimeLimit(env, spec.max_episode_steps)
         return env
     if "/" in spec.id:  # a namespaced id: import the package that registers it (no plugin discovery)

@@ -100,12 +100,16 @@ def run_protocol(cfg: EvalConfig) -> list[dict]:
                                              seed=cfg.seed * 100_003 + seq)
                     if hasattr(pos, "seed"):
                         pos.seed(cfg.seed * 7_919 + seq)
+                if hasattr(pos, "bind"):
+                    pos.bind(env)
                 y = float(pos.choose_position(env.unwrapped.position_observation()))
                 obs, info = env.reset(seed=(cfg.seed * 1_000_003 + i) % 2**31, options={"target_y": y})
+                if hasattr(ma, "bind"):
+                    ma.bind(env)
                 ma.reset(y)
                 done, steps = False, 0
                 while not done:
-                    obs, _, term, trunc, info = env.step(np.asarray(ma.act(obs, info), np.float32))
+                    obs, _, term, trunc, info = env.step(np.asarray(ma.act(obs), np.float32))
                     done, steps = bool(term or trunc), steps + 1
                 rec = loading_record(info, term, trunc)
                 rec.update(index=i, sequence=seq, position_in_sequence=k + 1, pile=pile, target_y=y, steps=steps)

@@ -146,12 +146,14 @@ class OptionsTrainer(Run):
                 self.env.unwrapped.reset_pile(pile_shape=None, max_generation=0, density=self.cfg.density,
                                               seed=int(self.rng.integers(2**31)))
             y = to_target(float(self.rng.uniform(-1, 1)), self.yrange)
-            obs, info = self.env.reset(seed=int(self.rng.integers(2**31)), options={"target_y": y})
+            obs, _ = self.env.reset(seed=int(self.rng.integers(2**31)), options={"target_y": y})
+            if hasattr(ctl, "bind"):
+                ctl.bind(self.env)
             ctl.reset(y)
             codes, done = ma.encode(obs), False
             while not done:
-                a = np.asarray(ctl.act(obs, info), np.float32)
-                obs, r, term, trunc, info = self.env.step(a)
+                a = np.asarray(ctl.act(obs), np.float32)
+                obs, r, term, trunc, _ = self.env.step(a)
                 nxt = ma.encode(obs)
                 ma.prior.add(codes, a, r, nxt, term)
                 codes, done = nxt, bool(term or trunc)

@@ -2,7 +2,7 @@
 
 The runner wants an rsl-rl `VecEnv`: observations a TensorDict of named groups (2-D vectors, 4-D images),
 resets done inside `step`, `extras["time_outs"]` for truncations. If `env.id` builds such a VecEnv (the
-batched loader adapter of lhd_taichi), it is used as is; a Gymnasium env is wrapped in `GymVecEnv` (N
+batched loader: `hrl.ppo:make_lhd_vec_env`, lhd_taichi's RslRlVecEnv), it is used as is; a Gymnasium env is wrapped in `GymVecEnv` (N
 copies stepped in turn, every Dict key a group, uint8 images scaled to [0, 1], loading envs get a fresh
 pile every `loadings_per_pile` loadings and a random target per loading).
 
@@ -108,9 +108,19 @@ class AtomicOnPolicyRunner(OnPolicyRunner):
                          self.out_dir / "ppo_policy.pt")
 
 
+def make_lhd_vec_env(num_envs: int = 2, config: str = "env", overrides: dict | None = None, seed: int | None = None):
+    """The batched loader for rsl-rl: lhd_taichi.vector.RslRlVecEnv over MuckingVectorEnv (imported lazily)."""
+    from lhd_taichi.vector import MuckingVectorEnv, RslRlVecEnv
+    return RslRlVecEnv(MuckingVectorEnv(num_envs, config, overrides, seed=seed))
+
+
+def _is_vec_env(env) -> bool:  # rsl-rl only duck-types its VecEnv
+    return isinstance(env, VecEnv) or all(hasattr(env, k) for k in ("get_observations", "num_envs", "num_actions"))
+
+
 def _build_vec_env(cfg: TrainConfig, vec_cfg: dict) -> VecEnv:
     env0 = make_env(cfg.env)
-    if isinstance(env0, VecEnv):
+    if _is_vec_env(env0):
         return env0
     envs = [env0] + [make_env(cfg.env) for _ in range(int(vec_cfg.get("num_envs", 1)) - 1)]
     return GymVecEnv(envs, int(vec_cfg.get("loadings_per_pile", 20)), cfg.seed, cfg.device)

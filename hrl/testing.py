@@ -170,7 +170,7 @@ class ToyAlc:
     def reset(self, target_y: float) -> None:
         self.t = 0
 
-    def act(self, obs, info=None) -> np.ndarray:
+    def act(self, obs) -> np.ndarray:
         self.t += 1
         s = obs["scalars"]
         dy, x, fill = float(s[3]), float(s[1]), float(s[2])

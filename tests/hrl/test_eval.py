@@ -1,0 +1,93 @@
+"""`lhd eval`: the paper's protocol on the toy stand-in with a scripted ALC stand-in and with SAC checkpoints."""
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from hrl.cli import eval_main
+from hrl.config import load_eval_config
+from hrl.evaluate import evaluate, metrics
+
+TOY = "hrl.testing:make_toy_env"
+ALC = "py:hrl.testing:make_toy_alc"
+
+
+def _recs(path):
+    return [json.loads(line) for line in open(path / "loadings.jsonl")]
+
+
+def test_eval_writes_table_and_figures(tmp_path):
+    out = tmp_path / "ev"
+    rc = eval_main([ "--env", TOY, "--ma", ALC, "--positions", "random", "--loadings", "45", "--out", str(out),
+                    "--no-progress"])
+    assert rc == 0
+    for f in ("metrics.md", "metrics.csv", "summary.json", "mass_scatter.png", "mass_by_sequence.png",
+              "positions_per_pile.png"):
+        assert (out / f).is_file() and (out / f).stat().st_size > 0, f
+    recs = _recs(out)
+    assert len(recs) == 45
+    # the protocol: sequences of 20 cycling through the four initial piles, position 1..20 in the sequence
+    assert [r["pile"] for r in recs[::20]] == ["convex", "concave", "left_skewed"]
+    assert [r["position_in_sequence"] for r in recs[:21]] == list(range(1, 21)) + [1]
+    md = (out / "metrics.md").read_text()
+    assert "| all loadings | 45 |" in md and "Productivity [t/s]" in md and "Failure" in md
+    rows = list(csv.DictReader(open(out / "metrics.csv")))
+    assert [r["subset"] for r in rows] == ["all", "completed"]
+    m = metrics(recs)
+    mass = np.array([r["mass"] for r in recs]) / 1000
+    assert float(rows[0]["mass_t_mean"]) == pytest.approx(mass.mean(), rel=1e-5)
+    assert m["failure_pct"] == pytest.approx(100 * np.mean([r["failure"] for r in recs]))
+    assert 0 < m["all/mass_t/mean"] < 17.5
+
+
+def test_eval_resumes_and_matches_an_uninterrupted_run(tmp_path):
+    cfg = dict(env={"id": TOY}, ma=ALC, positions="random", loadings=45, progress=False)
+    full = tmp_path / "full"
+    evaluate(load_eval_config(None, dict(cfg, out_dir=str(full))))
+    cut = tmp_path / "cut"
+    evaluate(load_eval_config(None, dict(cfg, out_dir=str(cut), loadings=33)))
+    lines = open(cut / "loadings.jsonl").read().splitlines()
+    assert len(lines) == 33
+    with open(cut / "loadings.jsonl", "w") as f:  # a run killed mid-write: a torn last line
+        f.write("\n".join(lines[:30]) + "\n" + lines[30][:17])
+    evaluate(load_eval_config(None, dict(cfg, out_dir=str(cut))))
+    a, b = _recs(full), _recs(cut)
+    assert len(b) == 45
+    assert a == b  # the cut sequence is rerun from its fresh pile: same records as without the interruption
+
+
+def test_eval_refuses_a_different_evaluation_in_the_same_dir(tmp_path):
+    out = tmp_path / "ev"
+    evaluate(load_eval_config(None, dict(env={"id": TOY}, ma=ALC, positions="random", loadings=5,
+                                         out_dir=str(out), progress=False)))
+    before = (out / "loadings.jsonl").read_text()
+    rc = eval_main(["--env", TOY, "--ma", ALC, "--positions", "fixed:0.0", "--loadings", "5", "--out", str(out),
+                    "--no-progress"])
+    assert rc == 2
+    assert (out / "loadings.jsonl").read_text() == before
+
+
+def test_bad_controller_specs_name_the_problem(tmp_path):
+    base = dict(env={"id": TOY}, loadings=2, progress=False)
+    with pytest.raises(ValueError, match="unknown loading controller spec 'bogus"):
+        evaluate(load_eval_config(None, dict(base, ma="bogus:x", out_dir=str(tmp_path / "a"))))
+    with pytest.raises(ValueError, match="outside the target range"):
+        evaluate(load_eval_config(None, dict(base, ma=ALC, positions="fixed:9.0", out_dir=str(tmp_path / "b"))))
+    with pytest.raises(FileNotFoundError, match="missing.pt"):
+        evaluate(load_eval_config(None, dict(base, ma="sac:" + str(tmp_path / "missing.pt"), out_dir=str(tmp_path / "c"))))
+
+
+def test_eval_of_sac_checkpoints(tmp_path, tiny):
+    from hrl.config import load_train_config
+    from hrl.options import OptionsTrainer
+    run = tmp_path / "run"
+    OptionsTrainer(load_train_config(tiny(run, total_loadings=3, checkpoint_every=3, high_level="mpa",
+                                          train_ma=True, train_mpa=True))).train()
+    out = tmp_path / "ev"
+    rc = eval_main(["--env", TOY, "--ma", f"sac:{run}", "--positions", f"mpa:{run / 'mpa_policy.pt'}",
+                    "--loadings", "4", "--out", str(out), "--no-progress"])
+    assert rc == 0
+    recs = _recs(out)
+    assert len(recs) == 4 and len({r["target_y"] for r in recs}) >= 1
+    assert (out / "positions_per_pile.png").is_file()
