@@ -167,7 +167,8 @@ class Loader:
         # the passive rear-axle oscillation gets a little damping
         bc.changeDynamics(self.body, self.j_osc, jointDamping=2.0e4)
         self.drivetrain.reset()
-        self.gear = 1
+        self.gear = 1            # requested gear (0 = neutral)
+        self.engaged_gear = 1    # the gear actually in (see the shift inhibitor in step_physics)
         self.direction = 1
         self.cmd = (0.0, 0.0, 0.0, 0.0)
         self._wrench = None
@@ -247,7 +248,12 @@ class Loader:
             # ---- drivetrain
             w_wheels = qd[3:7]
             w_mean = 0.25 * (w_wheels[0] + w_wheels[1] + w_wheels[2] + w_wheels[3])
-            T_total = self.drivetrain.step(throttle, self.gear, self.direction, w_mean, dt, self._J_wheels)
+            if self.gear != self.engaged_gear:
+                # shift inhibitor: a (down)shift that would over-rev the engine waits until it would not
+                n_new = self.drivetrain.ratio(self.gear, self.direction)
+                if abs(n_new * w_mean) <= self.drivetrain.w_max:
+                    self.engaged_gear = self.gear
+            T_total = self.drivetrain.step(throttle, self.engaged_gear, self.direction, w_mean, dt, self._J_wheels)
             w_e = self.drivetrain.w_e
             rpm = w_e / RPM
             wt = []
@@ -256,8 +262,8 @@ class Loader:
                 wt.append(0.25 * T_total - N_rr * math.tanh(w * r / 0.2) - d.wheel_damping * w)
             self._wheel_torque = wt
             k_t, c_t = cfg.tyre.stiffness, cfg.tyre.damping
-            for i in range(4):  # tyre spring-damper on the hub joints (+ = compressed)
-                wt.append(-k_t * q[8 + i] - c_t * qd[8 + i])
+            for i in range(4):  # tyre spring on the hub joints (+ = compressed): explicit force
+                wt.append(-k_t * q[8 + i])
             # ---- hydraulics: velocity motors on boom, bucket, waist with force-limited torque
             fs = self.force_scale(rpm)
             flow = self.flow_scale(rpm)
@@ -286,6 +292,11 @@ class Loader:
                                          targetVelocities=tv,
                                          forces=[tau_boom, tau_bucket, tau_waist])
             bc.setJointMotorControlArray(body, self.j_torque, bc.TORQUE_CONTROL, forces=wt)
+            # tyre damper: a velocity motor towards 0 whose force limit is c |v|. It gives the damper's
+            # force but, solved inside the step, can never reverse the motion (an explicit damper of
+            # this size on the 1.1 t wheel is unstable at dt = 1/64 s)
+            bc.setJointMotorControlArray(body, self.j_tyres, bc.VELOCITY_CONTROL, targetVelocities=[0.0] * 4,
+                                         forces=[c_t * abs(qd[8 + i]) for i in range(4)])
             if self._wrench is not None:
                 pos = bc.getLinkState(body, self.j_bucket, computeForwardKinematics=1)[4]
                 bc.applyExternalForce(body, self.j_bucket, self._wrench[0], pos, bc.WORLD_FRAME)
