@@ -1,7 +1,10 @@
 """`lhd bench vehicle`: physics steps per second of the loader alone (one core), as one JSON line.
 
-The machine drives in the drift in 1st gear at part throttle while lifting, tilting and steering
-back and forth (commands change every 4 physics steps, as with 16 Hz control at dt = 1/64 s).
+The machine drives in the drift in 1st gear at part throttle, forward and back (direction flips
+every 8 s), while lifting, tilting and steering back and forth; commands change every 4 physics
+steps, as with 16 Hz control at dt = 1/64 s. Wheel-slip and wall-contact checks run every step,
+the lidar once per control step. Figures taken while other processes share the cores are lower
+bounds (the line reports the 1-minute load average).
 """
 from __future__ import annotations
 
@@ -24,9 +27,11 @@ def run(steps: int = 4000, world: str = "drift") -> dict:
     while n < steps:
         k = n // 4
         s = math.sin(0.05 * k)
-        L.set_command(0.4, 0.1 * s, 0.2 * math.cos(0.07 * k), 0.1 * s)
+        thr = 0.5 if (k // 128) % 2 == 0 else -0.5
+        L.set_command(thr, 0.1 * s, 0.2 * math.cos(0.07 * k), 0.1 * s)
         L.step_physics(4)
         L.pop_control_step()
+        L.lidar()
         n += 4
     wall = time.perf_counter() - t0
     return {"bench": "vehicle", "physics_steps_per_s": round(n / wall, 1), "steps": n, "dt": L.dt,

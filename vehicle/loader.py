@@ -15,7 +15,11 @@ All vectors are in the world frame (z up, x along the drift) unless named otherw
 """
 from __future__ import annotations
 
+import contextlib
+import functools
 import math
+import os
+import sys
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -33,6 +37,24 @@ from .world import build_floor, build_walls
 GROUPS = ("tilt", "lift", "steer", "engine")
 VEHICLE_GROUP = 4            # collision filter group of every vehicle link (static bodies: 2, dynamic: 1)
 RAY_MASK = 0xFFFF & ~VEHICLE_GROUP  # lidar rays see everything but the vehicle
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):
+        yield
+        return
+    sys.stdout.flush()
+    saved = os.dup(fd)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), fd)
+            yield
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)
 
 
 @dataclass
@@ -98,7 +120,16 @@ class Loader:
         self.F_tilt = h.tilt.count * h.relief_pressure * h.tilt.area
         self.F_steer = h.steer.count * h.relief_pressure * h.steer.area
         self.drivetrain = Drivetrain(cfg)
-        self.bc = bullet_client.BulletClient(connection_mode=p.DIRECT)
+        with _quiet_stdout():  # the C library prints "argv[0]=" on connect; keep stdout for JSON
+            self.bc = bullet_client.BulletClient(connection_mode=p.DIRECT)
+        cid = self.bc._client
+        # bound raw functions: BulletClient's __getattr__ builds a partial on every call
+        self._p_step = functools.partial(p.stepSimulation, physicsClientId=cid)
+        self._p_states = functools.partial(p.getJointStates, physicsClientId=cid)
+        self._p_motors = functools.partial(p.setJointMotorControlArray, physicsClientId=cid)
+        self._p_link = functools.partial(p.getLinkState, physicsClientId=cid)
+        self._p_links = functools.partial(p.getLinkStates, physicsClientId=cid)
+        self._p_contacts = functools.partial(p.getContactPoints, physicsClientId=cid)
         self._start_pose_override = None if start_pose is None else [float(v) for v in start_pose]
         self.reset(seed=seed)
 
@@ -183,6 +214,7 @@ class Loader:
         self._contact_since_mark = False
         self._max_wall_force_since_mark = 0.0
         self._read_joints()
+        self._update_kinematics()
         self._J_wheels = sum(bc.getDynamicsInfo(self.body, j)[2][1] for j in self.j_wheels)
         self._base_inertial_offset = np.array(bc.getDynamicsInfo(self.body, -1)[3])
 
@@ -228,8 +260,15 @@ class Loader:
         # joint slightly past its limit for a step)
         return min(max(th, self._th_lo), self._th_hi)
 
+    def _update_kinematics(self):
+        q = self.q
+        _, arm_l = self.lift_kin.length_and_arm(q[0])
+        _, dLq, dLth = self.zbar.partials(q[0], self._th(q[1]))
+        _, arm_s = self.steer_kin.length_and_arm(q[2])
+        self._kin = (arm_l, dLq, dLth, arm_s)
+
     def _read_joints(self):
-        js = self.bc.getJointStates(self.body, self.j_all)
+        js = self._p_states(self.body, self.j_all)
         self.q = [s[0] for s in js]
         self.qd = [s[1] for s in js]
         self.tau = [s[3] for s in js]
@@ -242,6 +281,8 @@ class Loader:
         hyd = cfg.hydraulics
         r = cfg.chassis.wheel_radius
         d = cfg.drivetrain
+        motors = self._p_motors
+        VEL, TORQUE, ZERO4 = p.VELOCITY_CONTROL, p.TORQUE_CONTROL, [0.0] * 4
         N_rr = cfg.drivetrain.rolling_resistance * self.mass_layout.total_mass * cfg.gravity / 4.0 * r
         for _ in range(n):
             q, qd = self.q, self.qd
@@ -268,17 +309,15 @@ class Loader:
             fs = self.force_scale(rpm)
             flow = self.flow_scale(rpm)
             # lift
-            _, arm_l = self.lift_kin.length_and_arm(q[0])
+            arm_l, dLq, dLth, arm_s = self._kin  # cylinder kinematics at the current joint angles
             v = min(max(v_lift, -hyd.lift.v_retract * flow), hyd.lift.v_extend * flow)
             qd_boom = v / arm_l
             tau_boom = self.F_lift * fs * abs(arm_l)
             # tilt through the Z-bar: the cylinder rate also depends on the boom's rate
-            _, dLq, dLth = self.zbar.partials(q[0], self._th(q[1]))
             v = min(max(v_tilt, -hyd.tilt.v_retract * flow), hyd.tilt.v_extend * flow)
             qd_bucket = (v - dLq * qd[0]) / dLth
             tau_bucket = self.F_tilt * fs * abs(dLth)
             # steer
-            _, arm_s = self.steer_kin.length_and_arm(q[2])
             v = min(max(v_steer, -hyd.steer.v_retract * flow), hyd.steer.v_extend * flow)
             qd_waist = v / arm_s
             tau_waist = self.F_steer * fs * abs(arm_s)
@@ -288,20 +327,18 @@ class Loader:
                 lo, hi = self._limits[i]
                 if (q[i] >= hi and tv[i] > 0.0) or (q[i] <= lo and tv[i] < 0.0):
                     tv[i] = 0.0
-            bc.setJointMotorControlArray(body, self.j_hyd, bc.VELOCITY_CONTROL,
-                                         targetVelocities=tv,
+            motors(body, self.j_hyd, VEL, targetVelocities=tv,
                                          forces=[tau_boom, tau_bucket, tau_waist])
-            bc.setJointMotorControlArray(body, self.j_torque, bc.TORQUE_CONTROL, forces=wt)
+            motors(body, self.j_torque, TORQUE, forces=wt)
             # tyre damper: a velocity motor towards 0 whose force limit is c |v|. It gives the damper's
             # force but, solved inside the step, can never reverse the motion (an explicit damper of
             # this size on the 1.1 t wheel is unstable at dt = 1/64 s)
-            bc.setJointMotorControlArray(body, self.j_tyres, bc.VELOCITY_CONTROL, targetVelocities=[0.0] * 4,
-                                         forces=[c_t * abs(qd[8 + i]) for i in range(4)])
+            motors(body, self.j_tyres, VEL, targetVelocities=ZERO4, forces=[c_t * abs(qd[8 + i]) for i in range(4)])
             if self._wrench is not None:
                 pos = bc.getLinkState(body, self.j_bucket, computeForwardKinematics=1)[4]
                 bc.applyExternalForce(body, self.j_bucket, self._wrench[0], pos, bc.WORLD_FRAME)
                 bc.applyExternalTorque(body, self.j_bucket, self._wrench[1], bc.WORLD_FRAME)
-            bc.stepSimulation()
+            self._p_step()
             self._read_joints()
             q, qd, tau = self.q, self.qd, self.tau
             # ---- energy (work over this step with the post-step rates)
@@ -311,9 +348,8 @@ class Loader:
             e.steer += abs(tau[2] * qd[2]) * dt
             e.engine += max(self.drivetrain.T_engine, 0.0) * self.drivetrain.w_e * dt
             # cylinder forces and velocities from the joint torques (virtual work)
-            _, arm_l = self.lift_kin.length_and_arm(q[0])
-            _, dLq, dLth = self.zbar.partials(q[0], self._th(q[1]))
-            _, arm_s = self.steer_kin.length_and_arm(q[2])
+            self._update_kinematics()
+            arm_l, dLq, dLth, arm_s = self._kin
             self._hyd_force = [tau[0] / arm_l, tau[1] / dLth, tau[2] / arm_s]
             self._hyd_vel = [arm_l * qd[0], dLq * qd[0] + dLth * qd[1], arm_s * qd[2]]
             # ---- events over the control interval
@@ -392,17 +428,17 @@ class Loader:
         """Speed of the rear frame along its heading (m/s)."""
         v, _ = self.bc.getBaseVelocity(self.body)
         _, orn = self.bc.getBasePositionAndOrientation(self.body)
-        m = self.bc.getMatrixFromQuaternion(orn)
+        m = p.getMatrixFromQuaternion(orn)
         return v[0] * m[0] + v[1] * m[3] + v[2] * m[6]
 
     def wheel_slip(self) -> np.ndarray:
         """Per wheel slip s = (w r - v) / max(|w r|, |v|, eps), v the wheel centre's ground speed
         along the wheel's rolling direction (horizontal, perpendicular to its axle). FL, FR, RL, RR."""
         r = self.cfg.chassis.wheel_radius
-        states = self.bc.getLinkStates(self.body, self.j_wheels, computeLinkVelocity=1, computeForwardKinematics=1)
+        states = self._p_links(self.body, self.j_wheels, computeLinkVelocity=1, computeForwardKinematics=1)
         out = np.empty(4)
         for i, st in enumerate(states):
-            m = self.bc.getMatrixFromQuaternion(st[5])
+            m = p.getMatrixFromQuaternion(st[5])
             ay = (m[1], m[4])  # axle (link y) in world xy
             fwd = (ay[1], -ay[0])  # rolling direction: axle x up
             n = math.hypot(*fwd) or 1.0
@@ -421,7 +457,7 @@ class Loader:
         """(in contact with a drift wall/roof/end wall, summed normal force in N)."""
         if self.walls is None:
             return False, 0.0
-        cps = self.bc.getContactPoints(self.body, self.walls)
+        cps = self._p_contacts(self.body, self.walls)
         if not cps:
             return False, 0.0
         return True, float(sum(c[9] for c in cps))
