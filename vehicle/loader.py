@@ -510,6 +510,60 @@ class Loader:
         a, b = (np.array(x) for x in self.tool.cutting_edge)
         return pos + quat_to_matrix(orn) @ (0.5 * (a + b))
 
+    def vehicle_boxes(self):
+        """The vehicle's collision shapes as world boxes [(center (3,), R (3, 3), half_extents (3,))],
+        the wheels as their bounding boxes (for rendering the machine into depth cameras)."""
+        out = []
+        link_ids = {"rear_frame": -1, **self.link}
+        states = {}
+        for name, c, rpy, size in self.mass_layout.boxes:
+            j = link_ids[name]
+            if j not in states:
+                if j == -1:
+                    pos, orn = self.base_pose()
+                else:
+                    ls = self._p_link(self.body, j, computeForwardKinematics=1)
+                    pos, orn = np.array(ls[4]), np.array(ls[5])
+                states[j] = (pos, quat_to_matrix(orn))
+            pos, R = states[j]
+            Rl = np.array(p.getMatrixFromQuaternion(p.getQuaternionFromEuler(rpy))).reshape(3, 3)
+            out.append((pos + R @ np.array(c), R @ Rl, 0.5 * np.array(size)))
+        r, w = self.cfg.chassis.wheel_radius, self.cfg.chassis.wheel_width
+        for j in self.j_wheels:
+            ls = self._p_link(self.body, j, computeForwardKinematics=1)
+            out.append((np.array(ls[4]), quat_to_matrix(ls[5]), np.array([r, 0.5 * w, r])))
+        return out
+
+    def lift_fraction(self) -> float:
+        """0 = boom fully lowered, 1 = fully raised."""
+        return self.q[0] / math.radians(self.cfg.chassis.boom_range_deg)
+
+    def tilt_fraction(self) -> float:
+        """0 = bucket fully dumped, 1 = fully curled (relative to the boom)."""
+        return (self.q[1] - self._th_lo) / (self._th_hi - self._th_lo)
+
+    def tilt_flat_fraction(self) -> float:
+        """The tilt_fraction at which the bucket floor would be level (world), at the current boom
+        angle and machine pitch."""
+        _, orn = self.bucket_pose()
+        pitch_up = math.atan2(quat_to_matrix(orn)[2, 0], math.hypot(*quat_to_matrix(orn)[:2, 0]))
+        th_flat = self.q[1] - pitch_up
+        return (th_flat - self._th_lo) / (self._th_hi - self._th_lo)
+
+    def front_yaw(self) -> float:
+        """Heading of the front frame (rad, 0 = +x)."""
+        _, orn = self.front_frame_pose()
+        m = quat_to_matrix(orn)
+        return math.atan2(m[1, 0], m[0, 0])
+
+    def front_speed(self) -> float:
+        """Forward speed (m/s) of the front frame's origin (the waist joint) along its heading."""
+        ls = self._p_link(self.body, self.j_waist, computeLinkVelocity=1, computeForwardKinematics=1)
+        m = quat_to_matrix(ls[5])
+        w = np.array(ls[7])
+        v = np.array(ls[6]) + np.cross(w, np.array(ls[4]) - np.array(ls[0]))
+        return float(v @ m[:, 0])
+
     # ------------------------------------------------------------------ energy and events
     def pop_control_step(self) -> dict:
         """Work since the previous call (per group and the paper's p_w), whether any wheel span or a

@@ -139,11 +139,16 @@ def build_urdf(cfg: VehicleConfig) -> tuple[str, MassLayout]:
         return (f'<inertial><origin xyz="{_f(com - frame_origin)}" rpy="{_f(rpy)}"/><mass value="{mass:.6g}"/>'
                 f'<inertia ixx="{ixx:.6g}" iyy="{iyy:.6g}" izz="{izz:.6g}" ixy="0" ixz="0" iyz="0"/></inertial>')
 
+    boxes = []  # (link, center in link frame, rpy, full size) of every collision box
+
     def box(center, size, rpy=(0, 0, 0), vis=True):
+        boxes.append((current[0], tuple(float(c) for c in center), tuple(float(r) for r in rpy),
+                      tuple(float(v) for v in size)))
         g = f'<origin xyz="{_f(center)}" rpy="{_f(rpy)}"/><geometry><box size="{_f(size)}"/></geometry>'
         return f"<collision>{g}</collision>" + (f"<visual>{g}</visual>" if vis else "")
 
     parts = []
+    current = ["rear_frame"]
     # rear frame (base): engine, transmission, cab, counterweight
     rf_x0, rf_x1 = -ch.rear_length, -0.5
     rf_size = (rf_x1 - rf_x0, 2 * ch.frame_half_width, 1.8)
@@ -151,6 +156,7 @@ def build_urdf(cfg: VehicleConfig) -> tuple[str, MassLayout]:
                  + box(np.array([0.5 * (rf_x0 + rf_x1), 0.0, 0.6 + 0.9]) - waist, rf_size) + "</link>")
     # front frame
     ff_size = (2.5, 2.0, 1.4)
+    current[0] = "front_frame"
     parts.append('<link name="front_frame">' + inertial("front_frame", waist, ff_size)
                  + box(np.array([1.75, 0.0, 0.6 + 0.7]) - waist, ff_size) + "</link>")
     # boom: one box along the pivot line (the two arms and cross tube)
@@ -158,12 +164,15 @@ def build_urdf(cfg: VehicleConfig) -> tuple[str, MassLayout]:
     blen = float(np.linalg.norm(d))
     pitch = math.atan2(-d[2], d[0])  # URDF rpy pitch about +y
     boom_size = (blen + 0.4, ch.boom_width, 0.5)
+    current[0] = "boom"
     parts.append('<link name="boom">' + inertial("boom", bp, boom_size, (0, pitch, 0))
                  + box(0.5 * d, boom_size, (0, pitch, 0)) + "</link>")
     # bucket: the plates (compound collision shape)
+    current[0] = "bucket"
     bk_xml = "".join(box(np.array(pp.center), 2 * np.array(pp.half_extents)) for pp in bucket_parts(cfg))
     parts.append('<link name="bucket">' + inertial("bucket", ep, (b.lip_x, b.width, b.top_z - b.floor_z)) + bk_xml + "</link>")
     # rear axle
+    current[0] = "rear_axle"
     parts.append('<link name="rear_axle">' + inertial("rear_axle", rear_axle_origin, (0.6, tr - ch.wheel_width, 0.6))
                  + box((0, 0, 0), (0.6, tr - ch.wheel_width, 0.6)) + "</link>")
     # hubs (carry the tyre spring) and wheels: cylinders about y (URDF cylinders run along z)
@@ -209,6 +218,7 @@ def build_urdf(cfg: VehicleConfig) -> tuple[str, MassLayout]:
         joint("rear_right_axle", "continuous", "rear_right_hub", "rear_right_wheel", (0, 0, 0), (0, 1, 0)),
     ]
     urdf = '<?xml version="1.0"?><robot name="scooptram_st18">' + "".join(parts) + "".join(J) + "</robot>"
+    lay.boxes = boxes
     return urdf, lay
 
 

@@ -158,3 +158,22 @@ def test_bucket_port_pose_velocity_geometry_and_wrench():
     assert tau1 > tau0 + 100e3  # the cylinders carry the extra load
     L.clear_bucket_wrench()
     L.close()
+
+
+def test_vehicle_boxes_and_fractions():
+    L = Loader(start_pose=[10.0, 0.0, 0.0])
+    L.set_gear(0)
+    for _ in range(32):
+        L.step_physics()
+    boxes = L.vehicle_boxes()
+    assert len(boxes) == 13
+    lo = min(c[0] - np.abs(R).dot(h)[0] for c, R, h in boxes)
+    hi = max(c[0] + np.abs(R).dot(h)[0] for c, R, h in boxes)
+    assert 10.8 <= hi - lo <= 11.8  # overall length ~11.3 m (data sheet)
+    width = max(c[1] + np.abs(R).dot(h)[1] for c, R, h in boxes) - min(c[1] - np.abs(R).dot(h)[1] for c, R, h in boxes)
+    assert 2.9 <= width <= 3.6  # tyres 3.0 m, bucket 3.5 m
+    assert 0.0 <= L.lift_fraction() <= 0.2 and 0.0 <= L.tilt_fraction() <= 1.0
+    # the bucket floor is level when tilt_fraction == tilt_flat_fraction
+    assert abs(L.tilt_fraction() - L.tilt_flat_fraction()) < 0.15
+    assert abs(L.front_yaw()) < 0.01
+    L.close()
