@@ -156,7 +156,8 @@ def write_table(m: dict, out: Path, title: str) -> None:
     head = ["Loadings", "n"] + [c[1] for c in COLUMNS] + ["Failure"]
     rows = []
     for sub, label in (("all", "all loadings"), ("completed", "completed loadings")):
-        cells = [f"{m[f'{sub}/{k}/mean']:.2f} (± {m[f'{sub}/{k}/std']:.2f})" for k, _ in COLUMNS]
+        cells = [f"{m[f'{sub}/{k}/mean']:.2f} (± {m[f'{sub}/{k}/std']:.2f})" if m[f"n_{sub}"] else "–"
+                 for k, _ in COLUMNS]
         rows.append([label, str(m[f"n_{sub}"])] + cells + [f"{m['failure_pct']:.1f} %" if sub == "all" else ""])
     md = [f"# {title}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     md += ["| " + " | ".join(r) + " |" for r in rows]

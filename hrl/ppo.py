@@ -118,6 +118,13 @@ def _is_vec_env(env) -> bool:  # rsl-rl only duck-types its VecEnv
     return isinstance(env, VecEnv) or all(hasattr(env, k) for k in ("get_observations", "num_envs", "num_actions"))
 
 
+def _single_space(env):
+    sp = getattr(env, "space", None)
+    if sp is None and hasattr(env, "venv"):
+        sp = getattr(env.venv, "single_observation_space", None)
+    return sp
+
+
 def _build_vec_env(cfg: TrainConfig, vec_cfg: dict) -> VecEnv:
     env0 = make_env(cfg.env)
     if _is_vec_env(env0):
@@ -142,7 +149,7 @@ def train_ppo(cfg: TrainConfig, resume: bool = False) -> dict:
     runner.out_dir = out
     runner.policy_meta = {"actor_cfg": copy.deepcopy(run_cfg["actor"]), "obs_groups": runner.cfg["obs_groups"],
                           "example_obs": {k: torch.zeros_like(v[:1]) for k, v in obs0.items()},
-                          "num_actions": env.num_actions, "obs_space": getattr(env, "space", None)}
+                          "num_actions": env.num_actions, "obs_space": _single_space(env)}
     last = out / "checkpoints" / "last.pt"
     if resume and last.exists():
         d = runner.load(str(last))
@@ -169,6 +176,13 @@ def load_ppo_actor(path, device: str = "cpu"):
     actor.load_state_dict(d["actor"])
     actor.eval()
     space = d["obs_space"]
+    if space is None:
+        raise ValueError(f"{path} does not record the observation space; cannot rebuild the actor's inputs")
+    needed = sorted(d["obs_groups"]["actor"])
+    missing = [g for g in needed if g not in (space.spaces if isinstance(space, spaces.Dict) else {"obs": 0})]
+    if missing:
+        raise ValueError(f"{path}: the actor reads groups {missing} that are not keys of the env's observation; "
+                         f"train PPO on the Dict keys themselves (see configs/train_ppo.yaml)")
 
     def to_obs(obs):
         return TensorDict(obs_to_groups(space, obs, batched=False), batch_size=[1]).to(device)

@@ -7,11 +7,12 @@ from hrl.options import OptionsTrainer
 
 
 def test_curriculum_lessons_and_pile_cadence(tmp_path, tiny):
-    cfg = load_train_config(tiny(tmp_path / "s1", total_loadings=14, checkpoint_every=100, curriculum=[
+    raw = tiny(tmp_path / "s1", total_loadings=14, checkpoint_every=100, curriculum=[
         {"until_loadings": 6, "loadings_per_pile": 3, "max_generation": 0},
         {"until_loadings": 10, "loadings_per_pile": 2, "max_generation": 1},
-        {"until_loadings": 0, "loadings_per_pile": 4, "max_generation": 2}]))
-    tr = OptionsTrainer(cfg)
+        {"until_loadings": 0, "loadings_per_pile": 4, "max_generation": 2}])
+    raw["ma"]["sac"]["learning_starts"] = 10**9  # no updates: this test is about the pile schedule
+    tr = OptionsTrainer(load_train_config(raw))
     calls = []
     orig = tr.env.unwrapped.reset_pile
 
@@ -22,7 +23,9 @@ def test_curriculum_lessons_and_pile_cadence(tmp_path, tiny):
     tr.train()
     # pile replaced at loadings 0, 3 (lesson 0: 3 per pile), 6, 8 (lesson 1: 2 per pile), 10 (lesson 2: 4)
     assert calls == [(0, 0), (3, 0), (6, 1), (8, 1), (10, 2)]
-    assert [tr.lesson()[0] for _ in [0]] == [2]
+    assert tr.lesson()[0] == 2
+    # generations: piles of generation 1 exist only after 10 loadings from one pile; none here
+    assert set(tr.env.unwrapped.pool) == {0}
 
 
 def test_three_stages_end_to_end(tmp_path, tiny):
