@@ -73,15 +73,21 @@ def test_driving_into_wall_sets_contact_indicator():
     L.close()
 
 
-def test_side_wall_contact_when_steering_into_it():
-    L = Loader(start_pose=[8.0, 2.5, 0.6])  # yawed towards the left wall
+def test_side_wall_contact_when_driving_into_it():
+    L = Loader(start_pose=[8.0, 0.0, 0.3])  # yawed 17 deg towards the left wall, clear of it
+    L.step_physics()
+    assert not L.wall_contact()[0] and not L.pop_control_step()["wall_contact"]
     L.set_gear(1)
     L.set_command(0.5)
-    hit = False
-    for _ in range(int(8 / L.dt)):
+    hit_at = None
+    for k in range(int(10 / L.dt)):
         L.step_physics()
-        if L.wall_contact()[0]:
-            hit = True
+        c, f = L.wall_contact()
+        if c:
+            hit_at = k * L.dt
             break
-    assert hit
+    assert hit_at is not None and hit_at > 1.0, f"contact at t = {hit_at}"
+    # it is the left wall (y = +4.5) that is touched
+    cps = L.bc.getContactPoints(L.body, L.walls)
+    assert all(c[6][1] > L.drift.half_width - 0.2 for c in cps)
     L.close()

@@ -139,3 +139,31 @@ def test_lifting_costs_at_least_mgh(payload):
     assert ev["p_w"] == pytest.approx(ev["tilt"] + ev["lift"] + ev["steer"] + ev["engine"] / 5)
     assert ev["engine"] > 0
     L.close()
+
+
+def test_force_limit_follows_engine_speed_under_load():
+    """A load the lift carries at full engine speed but not at idle (force_scale 0.55 there): under
+    load the achieved cylinder velocity falls short of the target."""
+    def lift_rate(throttle):
+        L = Loader(world="flat", start_pose=[0, 0, 0], overrides={"start_boom_deg": 5.0})
+        L.anchor_rear_frame()
+        L.set_gear(0)
+        L.set_command(throttle)
+        for _ in range(64):
+            L.step_physics()
+        L.apply_bucket_wrench([0.0, 0.0, -26000 * 9.81])  # 26 t on the bucket pivot
+        L.set_command(throttle, lift=0.04)  # below the flow limit even at idle (0.116 x 785/2100 = 0.043)
+        for _ in range(96):
+            L.step_physics()
+        st = L.actuator_state()
+        out = (st["cylinder_vel"][0], st["cylinder_force"][0], L.F_lift * L.force_scale(L.engine_rpm), L.engine_rpm)
+        L.close()
+        return out
+    v_full, f_full, fmax_full, rpm_full = lift_rate(1.0)
+    v_idle, f_idle, fmax_idle, rpm_idle = lift_rate(0.0)
+    assert rpm_full > 2000 and rpm_idle < 900
+    # (the velocity motor tracks within ~10 % under this load with 20 solver iterations)
+    assert v_full > 0.85 * 0.04, "at full engine speed the lift carries 26 t"
+    assert f_full < 0.8 * fmax_full  # not saturated at full engine speed
+    assert v_idle < 0.5 * v_full, "at idle the force limit must hold the lift back"
+    assert f_idle == pytest.approx(fmax_idle, rel=0.03)  # saturated at the idle force limit
