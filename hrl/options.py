@@ -36,18 +36,20 @@ class OptionsTrainer(Run):
         self.env = make_env(cfg.env)
         check_loading_env(self.env)
         self.yrange = target_range(self.env, cfg.target_y_range)
-        self.ma = SAC(self.env.observation_space, self.env.action_space, cfg.ma, cfg.device, seed=cfg.seed)
+        if cfg.init_mpa and cfg.high_level != "mpa":
+            raise ValueError(f"init_mpa given but this run has no MPA (high_level: {cfg.high_level})")
+        # an agent started from an earlier stage keeps that stage's network shapes (the file's `net`)
+        init = {n: _agent_state(ckpt.load(p), n, p) for n, p in (("ma", cfg.init_ma), ("mpa", cfg.init_mpa)) if p}
+        ma_cfg, mpa_cfg = (_with_net(c, init[n]) if n in init else c for n, c in (("ma", cfg.ma), ("mpa", cfg.mpa)))
+        self.ma = SAC(self.env.observation_space, self.env.action_space, ma_cfg, cfg.device, seed=cfg.seed)
         self.agents = {"ma": self.ma}
         self.mpa = None
         if cfg.high_level == "mpa":
-            self.mpa = SAC(position_space(self.env), spaces.Box(-1.0, 1.0, (1,), np.float32), cfg.mpa,
+            self.mpa = SAC(position_space(self.env), spaces.Box(-1.0, 1.0, (1,), np.float32), mpa_cfg,
                            cfg.device, seed=cfg.seed + 100)
             self.agents["mpa"] = self.mpa
-        for name, path in (("ma", cfg.init_ma), ("mpa", cfg.init_mpa)):
-            if path:
-                if name not in self.agents:
-                    raise ValueError(f"init_{name} given but this run has no {name} (high_level: {cfg.high_level})")
-                self.agents[name].load_state_dict(_agent_state(ckpt.load(path), name, path), networks_only=True)
+        for name, state in init.items():
+            self.agents[name].load_state_dict(state, networks_only=True)
         # an agent started from a trained one acts with its policy at once (no random warm-up actions)
         self.pretrained = {"ma": bool(cfg.init_ma), "mpa": bool(cfg.init_mpa)}
         self.rng = np.random.default_rng(cfg.seed + 7)   # random positions and pile seeds
@@ -128,7 +130,8 @@ class OptionsTrainer(Run):
                   "loading/position_error_m": rec["position_error"], "loading/failure": float(rec["failure"]),
                   "loading/ma_return": ret, "loading/mpa_reward": rec["mpa_reward"], "loading/target_y": y,
                   "curriculum/lesson": lesson_idx, "curriculum/loadings_per_pile": les.loadings_per_pile,
-                  "curriculum/max_generation": les.max_generation}, c["steps"])
+                  "curriculum/max_generation": les.max_generation,
+                  "time/wall_h": self.elapsed()[0] / 3600, "time/cpu_h": self.elapsed()[1] / 3600}, c["steps"])
         if bar is not None and cfg.total_loadings:
             bar.update(1)
             bar.set_postfix(mass=f"{rec['mass'] / 1000:.1f}t", lesson=lesson_idx)
@@ -198,6 +201,13 @@ class OptionsTrainer(Run):
             if self.writer is not None:
                 self.writer.close()
         return dict(c)
+
+
+def _with_net(agent_cfg, state: dict):
+    import copy
+    out = copy.deepcopy(agent_cfg)
+    out.net = copy.deepcopy(state["cfg"].net)
+    return out
 
 
 def _agent_state(state: dict, name: str, path) -> dict:

@@ -58,6 +58,13 @@ class Run:
         self.counters["cpu_s"] += c - self._c0
         self._t0, self._c0 = t, c
 
+    def elapsed(self) -> tuple[float, float]:
+        """(wall-clock s, CPU s) of this run so far, summed over resumes."""
+        if self._t0 is None:
+            return self.counters["wall_s"], self.counters["cpu_s"]
+        return (self.counters["wall_s"] + time.perf_counter() - self._t0,
+                self.counters["cpu_s"] + time.process_time() - self._c0)
+
     # ---- logging ------------------------------------------------------------------------------------------
     def open_writer(self):
         from torch.utils.tensorboard import SummaryWriter
@@ -165,7 +172,8 @@ class SACTrainer(Run):
                 bar.update(1)
         c["episodes"] += 1
         self.returns.append(ret)
-        self.log({"episode/return": ret}, c["steps"])
+        wall, cpu = self.elapsed()
+        self.log({"episode/return": ret, "time/wall_h": wall / 3600, "time/cpu_h": cpu / 3600}, c["steps"])
         return ret
 
     def train(self, resume: bool = False) -> dict:

@@ -18,8 +18,9 @@ def _recs(path):
 
 
 def test_eval_writes_table_and_figures(tmp_path):
+    from lhd_taichi.cli import main as lhd  # through the `lhd` command's dispatcher
     out = tmp_path / "ev"
-    rc = eval_main([ "--env", TOY, "--ma", ALC, "--positions", "random", "--loadings", "45", "--out", str(out),
+    rc = lhd(["eval", "--env", TOY, "--ma", ALC, "--positions", "random", "--loadings", "45", "--out", str(out),
                     "--no-progress"])
     assert rc == 0
     for f in ("metrics.md", "metrics.csv", "summary.json", "mass_scatter.png", "mass_by_sequence.png",

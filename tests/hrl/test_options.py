@@ -40,9 +40,10 @@ def test_three_stages_end_to_end(tmp_path, tiny):
     assert (tmp_path / "s1" / "ma_policy.pt").is_file() and (tmp_path / "s1" / "checkpoints" / "last.pt").is_file()
     assert list((tmp_path / "s1" / "tb").iterdir())
     # stage 2: MPA with the MA frozen
-    s2 = OptionsTrainer(load_train_config(tiny(tmp_path / "s2", total_loadings=10, checkpoint_every=5,
-                                               high_level="mpa", train_ma=False, train_mpa=True,
-                                               init_ma=str(tmp_path / "s1" / "ma_policy.pt"))))
+    raw2 = tiny(tmp_path / "s2", total_loadings=10, checkpoint_every=5, high_level="mpa", train_ma=False,
+                train_mpa=True, init_ma=str(tmp_path / "s1" / "ma_policy.pt"))
+    raw2["ma"]["net"]["image_fc"] = [64, 64]  # ignored: an initialised agent keeps its file's network shapes
+    s2 = OptionsTrainer(load_train_config(raw2))
     for k, v in s1.ma.actor.state_dict().items():
         assert np.array_equal(v.numpy(), s2.ma.actor.state_dict()[k].numpy()), k
     frozen = {k: v.clone() for k, v in s2.ma.actor.state_dict().items()}
