@@ -4,7 +4,7 @@
 # y left, z up, origin on the ground under the waist joint. Values equal to the defaults are
 # repeated here so that this file is the readable parameter sheet.
 dt: 0.015625                 # s, 16 Hz control x 4 physics steps [ours; paper 0.02]
-solver_iterations: 20
+solver_iterations: 30          # velocity motors track within ~2 % under heavy load; 20 -> ~10 %
 gravity: 9.81
 start_pose: [10.0, 0.0, 0.0] # x, y of the waist, yaw [rad]; the muck pile starts at x = 21
 start_noise: [0.0, 0.0, 0.0] # uniform +- noise on start_pose when reset(seed=...)
@@ -83,8 +83,8 @@ converter:
   capacity: [1.0, 1.0, 0.95, 0.8, 0.55, 0.3, 0.0]
 
 drivetrain:
-  gears: [6.23, 3.47, 1.98, 1.19]          # [ours] fitted to top_speed_kmh (measured, flat floor)
-  reverse_gears: [6.23, 3.47, 1.98, 1.19]
+  gears: [6.23, 3.47, 1.98, 1.165]          # [ours] fitted to top_speed_kmh (measured, flat floor)
+  reverse_gears: [6.23, 3.47, 1.98, 1.165]
   axle_ratio: 26.0
   efficiency: 0.90
   rolling_resistance: 0.02

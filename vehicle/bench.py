@@ -3,8 +3,9 @@
 The machine drives in the drift in 1st gear at part throttle, forward and back (direction flips
 every 8 s), while lifting, tilting and steering back and forth; commands change every 4 physics
 steps, as with 16 Hz control at dt = 1/64 s. Wheel-slip and wall-contact checks run every step,
-the lidar once per control step. Figures taken while other processes share the cores are lower
-bounds (the line reports the 1-minute load average).
+the lidar once per control step. `physics_steps_per_s` is wall-clock: taken while other
+processes share the cores it is a lower bound (the line reports the 1-minute load average);
+`physics_steps_per_cpu_s` divides by this process's CPU time, i.e. the rate on one core of its own.
 """
 from __future__ import annotations
 
@@ -24,6 +25,7 @@ def run(steps: int = 4000, world: str = "drift") -> dict:
     t_build = time.perf_counter() - t_build
     n = 0
     t0 = time.perf_counter()
+    c0 = time.process_time()
     while n < steps:
         k = n // 4
         s = math.sin(0.05 * k)
@@ -34,7 +36,9 @@ def run(steps: int = 4000, world: str = "drift") -> dict:
         L.lidar()
         n += 4
     wall = time.perf_counter() - t0
-    return {"bench": "vehicle", "physics_steps_per_s": round(n / wall, 1), "steps": n, "dt": L.dt,
+    cpu = time.process_time() - c0
+    return {"bench": "vehicle", "physics_steps_per_s": round(n / wall, 1),
+            "physics_steps_per_cpu_s": round(n / cpu, 1), "steps": n, "dt": L.dt,
             "sim_time_s": round(n * L.dt, 3), "realtime_factor": round(n * L.dt / wall, 1),
             "reset_s": round(t_build, 4), "world": world, "structure": {k: v for k, v in L.structure().items()
                                                                           if k in ("bodies", "joints")},

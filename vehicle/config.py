@@ -189,8 +189,8 @@ class ConverterConfig:
 
 @dataclass
 class DrivetrainConfig:
-    gears: List[float] = field(default_factory=lambda: [6.23, 3.47, 1.98, 1.19])  # gearbox ratios, 1st..4th [ours, fitted to top speeds]
-    reverse_gears: List[float] = field(default_factory=lambda: [6.23, 3.47, 1.98, 1.19])  # [approx: 4 reverse like forward]
+    gears: List[float] = field(default_factory=lambda: [6.23, 3.47, 1.98, 1.165])  # gearbox ratios, 1st..4th [ours, fitted to top speeds]
+    reverse_gears: List[float] = field(default_factory=lambda: [6.23, 3.47, 1.98, 1.165])  # [approx: 4 reverse like forward]
     axle_ratio: float = 26.0        # differential x planetary hub reduction [approx]
     efficiency: float = 0.90        # gearbox + axles mechanical efficiency (on drive torque) [approx]
     rolling_resistance: float = 0.02  # coefficient on a mine floor [approx]
@@ -234,7 +234,7 @@ class SensorConfig:
 @dataclass
 class VehicleConfig:
     dt: float = 1.0 / 64.0          # s, physics step (16 Hz control x 4) [ours; paper 0.02 s]
-    solver_iterations: int = 20     # PyBullet constraint solver iterations [ours, speed]
+    solver_iterations: int = 30     # PyBullet constraint solver iterations [ours: motors track within ~2 % under load]
     gravity: float = 9.81
     start_pose: List[float] = field(default_factory=lambda: [10.0, 0.0, 0.0])  # x, y (waist), yaw [rad]
     start_noise: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # uniform +- on x, y, yaw per reset(seed)

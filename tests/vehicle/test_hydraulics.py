@@ -162,8 +162,8 @@ def test_force_limit_follows_engine_speed_under_load():
     v_full, f_full, fmax_full, rpm_full = lift_rate(1.0)
     v_idle, f_idle, fmax_idle, rpm_idle = lift_rate(0.0)
     assert rpm_full > 2000 and rpm_idle < 900
-    # (the velocity motor tracks within ~10 % under this load with 20 solver iterations)
-    assert v_full > 0.85 * 0.04, "at full engine speed the lift carries 26 t"
+    # (the velocity motor tracks within ~2 % under this load with 30 solver iterations, ~10 % with 20)
+    assert v_full > 0.95 * 0.04, "at full engine speed the lift carries 26 t"
     assert f_full < 0.8 * fmax_full  # not saturated at full engine speed
     assert v_idle < 0.5 * v_full, "at idle the force limit must hold the lift back"
     assert f_idle == pytest.approx(fmax_idle, rel=0.03)  # saturated at the idle force limit
