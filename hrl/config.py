@@ -209,9 +209,13 @@ def load_train_config(source, overrides: dict | None = None) -> TrainConfig:
     env_ov = overrides.get("env")
     if isinstance(env_ov, dict) and "id" in env_ov:  # another env: the file's env kwargs belong to its env
         data["env"] = overrides.pop("env")
-    for k in ("ma", "mpa"):
-        if isinstance(data.get(k), dict):
-            data[k] = _preset_layer(data[k], f"{where}: {k}")
+    for k in ("ma", "mpa"):  # layers: dataclass defaults <- preset <- the file's block <- overrides
+        block = dict(data.get(k) or {})
+        ov_block = overrides.get(k)
+        if isinstance(ov_block, dict) and ov_block.get("preset"):
+            block["preset"] = ov_block["preset"]  # a preset named in an override replaces the file's
+        if block.get("preset"):
+            data[k] = _preset_layer(block, f"{where}: {k}")
     return load_config(TrainConfig, data, overrides)
 
 

@@ -162,7 +162,8 @@ def write_table(m: dict, out: Path, title: str) -> None:
     md = [f"# {title}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     md += ["| " + " | ".join(r) + " |" for r in rows]
     md += ["", "Mean (± standard deviation) over loadings. Productivity is each loading's mass over its duration; "
-           "the position error is signed (actual minus target lateral position)."]
+           "the position error is signed (actual minus target lateral position). A failed loading reached no "
+           "end state within the time limit."]
     (out / "metrics.md").write_text("\n".join(md) + "\n")
     with open(out / "metrics.csv", "w", newline="") as f:
         w = csv.writer(f)
@@ -233,6 +234,9 @@ def evaluate(cfg: EvalConfig) -> dict:
     write_table(m, out, title)
     env_range = cfg.target_y_range
     write_figures(recs, out, list(cfg.piles), cfg.loadings_per_pile, env_range, title)
+    per_pile = {p: metrics([r for r in recs if r["pile"] == p]) for p in cfg.piles
+                if any(r["pile"] == p for r in recs)}
+    m["fill_of_capacity_pct"] = 100.0 * m["all/mass_t/mean"] / cfg.capacity_t
     (out / "summary.json").write_text(json.dumps({"controller": {"ma": cfg.ma, "positions": cfg.positions},
-                                                  **m}, indent=1))
+                                                  **m, "per_pile": per_pile}, indent=1))
     return m

@@ -152,7 +152,7 @@ def train_ppo(cfg: TrainConfig, resume: bool = False) -> dict:
                           "num_actions": env.num_actions, "obs_space": _single_space(env)}
     last = out / "checkpoints" / "last.pt"
     if resume and last.exists():
-        d = runner.load(str(last))
+        runner.load(str(last))
         state = ckpt.load(last)
         if "rng" in state:
             ckpt.set_rng_state(state["rng"])

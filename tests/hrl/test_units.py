@@ -80,3 +80,12 @@ def test_sac_update_moves_q_towards_reward_and_targets_lag():
     assert all(not torch.equal(a, b) for a, b in zip(t0, agent.critic_targets.parameters()))
     a = agent.act(c)
     assert a.shape == (2,) and np.all(np.abs(a) <= 1)
+
+
+def test_preset_layering_defaults_preset_file_overrides():
+    from hrl.config import load_train_config
+    cfg = load_train_config("train_pendulum")                       # file: preset fast + its own keys
+    assert cfg.ma.sac.actor_lr == 3e-4 and cfg.ma.sac.batch_size == 128 and cfg.ma.sac.critic_layernorm
+    cfg = load_train_config("train_pendulum", {"ma": {"preset": "paper", "sac": {"batch_size": 64}}})
+    assert cfg.ma.sac.actor_lr == 1e-5 and not cfg.ma.sac.critic_layernorm   # the override's preset
+    assert cfg.ma.sac.gamma == 0.99 and cfg.ma.sac.batch_size == 64           # file, then override
