@@ -185,8 +185,12 @@ class LoadingCore:
     def observation(self) -> dict[str, np.ndarray]:
         m = self.last_m
         sc = self.scene(with_vehicle=self.cfg.ma_camera.include_vehicle)
+        if hasattr(self.world, "lidar_rays"):  # the vehicle's own rays, intersected with drift + pile
+            lidar = self.lidar.scan_rays(sc, *self.world.lidar_rays(self.i))
+        else:
+            lidar = self.lidar.scan(sc, m.front_pos, m.front_yaw)
         return {"depth": self.ma_cam.render(sc, m.front_pos, m.front_yaw),
-                "lidar": self.lidar.scan(sc, m.front_pos, m.front_yaw),
+                "lidar": lidar,
                 "scalars": self.stacker.stacked().copy()}
 
     def mpa_observation(self) -> np.ndarray:

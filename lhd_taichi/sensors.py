@@ -193,6 +193,14 @@ class Lidar:
         t = scene.cast(np.broadcast_to(pos, dirs.shape), dirs, with_vehicle=False)
         return np.minimum(np.nan_to_num(t, nan=np.inf), self.cfg.max_range).astype(np.float32)
 
+    def scan_rays(self, scene: Scene, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+        """Ranges along given rays (unit directions), e.g. the vehicle's `lidar_rays()`."""
+        o, d = np.asarray(origins, float), np.asarray(dirs, float)
+        if o.shape != (self.n, 3) or d.shape != (self.n, 3):
+            raise ValueError(f"lidar: expected {self.n} rays, got origins {o.shape}, dirs {d.shape}")
+        t = scene.cast(o, d, with_vehicle=False)
+        return np.minimum(np.nan_to_num(t, nan=np.inf), self.cfg.max_range).astype(np.float32)
+
     @property
     def n(self) -> int:
         return len(self.cfg.angles_deg)

@@ -1,0 +1,354 @@
+"""The coupled world: N loaders (one PyBullet client each, `vehicle.loader.Loader`) and one soil
+solver with a leading environment axis (`soil_mpm.solver.MPMSolver`), stepped in lockstep.
+
+Coupling (explicit, staggered), per physics step of `physics_dt` (default 1/64 s, 4 per
+16 Hz control step), for every environment at once:
+
+1. read the bucket link's pose and (linear, angular) velocity from PyBullet;
+2. hand them to the soil as the tool state (`set_tool_state`); the soil advances its CFL
+   substeps over the physics step with the tool moving rigidly along that velocity
+   (the pose interpolated within the step), and returns the mean reaction force and torque
+   on the tool (about the bucket link origin) over the step;
+3. apply that wrench to the bucket link (`apply_bucket_wrench`) and take the PyBullet step.
+
+So the vehicle feels, during step k, the soil's reaction to the tool motion of step k computed
+from the state at the start of step k (a one-step lag in the force's dependence on the
+vehicle's response). Why it is stable at the defaults: the soil's force is a momentum exchange
+of the grid nodes the tool overlaps (bounded by the soil mass near the tool times its
+velocity change per step), not a penalty spring, so there is no contact stiffness whose
+k·dt²/m could exceed the explicit limit; the 50 t vehicle's response to it over 1/64 s is
+small. `tests/env/test_coupled.py` checks that a bucket resting in the pile neither oscillates
+nor sinks through.
+
+Loaded mass = the mass of the particles inside the convex hull of the bucket's `hull_points`
+(the paper's definition). After each loading the particles inside the hull are removed
+(dumped) and the loader goes back to its start pose (`reset_vehicle`); the pile persists.
+
+Named shortcuts: the soil surface seen by the cameras/lidar is a heightmap of the particles
+outside the bucket (max particle height per 0.32 m column + half a particle spacing); the
+material inside the bucket is not drawn (the bucket's boxes are).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lhd_common import load_drift
+from lhd_common.geometry import quat_to_matrix
+
+from .config import EnvConfig
+from .measurements import Measurements
+
+CACHE_DIR = Path(os.environ.get("LHD_CACHE_DIR", Path(__file__).resolve().parent.parent / ".cache" / "piles"))
+HEIGHTMAP_DX = 0.32  # m, column size of the surface heightmap (the paper's terrain grid)
+
+
+def hull_halfspaces(points: np.ndarray) -> np.ndarray:
+    """(F, 4) outward half-spaces a.x + b <= 0 of the convex hull of points (bucket frame)."""
+    from scipy.spatial import ConvexHull
+    h = ConvexHull(np.asarray(points, float))
+    return h.equations
+
+
+def inside_hull(x_local: np.ndarray, eqs: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+    return np.all(x_local @ eqs[:, :3].T + eqs[:, 3] <= tol, axis=1)
+
+
+def pile_surface(shape: str, xs: np.ndarray, ys: np.ndarray, crest: float, drift, toe_x: float,
+                 face_slope_deg: float, relief: float) -> np.ndarray:
+    """Initial pile surface z(x, y) of the paper's four shapes (Fig. 2), before settling.
+
+    The face rises from the toe at `face_slope_deg` to a crest height that varies across the
+    drift: convex (highest on the centre line), concave (lowest on it), left/right skewed
+    (highest at y = +hw / -hw). `relief` is the crest height difference as a fraction.
+    """
+    hw = drift.half_width
+    u = np.clip(ys / hw, -1, 1)
+    f = {"convex": 1.0 - relief * u ** 2, "concave": 1.0 - relief * (1.0 - u ** 2),
+         "left_skewed": 1.0 - 0.5 * relief * (1.0 - u), "right_skewed": 1.0 - 0.5 * relief * (1.0 + u)}
+    if shape not in f:
+        raise ValueError(f"unknown pile shape '{shape}'")
+    H = crest * f[shape]
+    X, _ = np.meshgrid(xs, ys, indexing="ij")
+    face = math.tan(math.radians(face_slope_deg)) * (X - toe_x)
+    return np.clip(np.minimum(face, H[None, :]), 0.0, None)
+
+
+class CoupledWorld:
+    """N coupled environments; implements the world protocol of `lhd_taichi.core`."""
+
+    def __init__(self, cfg: EnvConfig, n_envs: int = 1, seed: int | None = None):
+        from soil_mpm.config import load_soil_config
+        from soil_mpm.solver import MPMSolver
+        from vehicle.loader import Loader
+
+        if n_envs < 1:
+            raise ValueError(f"CoupledWorld needs n_envs >= 1, got {n_envs}")
+        self.cfg = cfg
+        self.n_envs = int(n_envs)
+        self.drift = load_drift()
+        vo = {"dt": cfg.physics_dt, **cfg.vehicle_overrides}
+        self.vehicles = [Loader(overrides=vo) for _ in range(self.n_envs)]
+        v0 = self.vehicles[0]
+        self.tool = v0.bucket_geometry()
+        self.hull_eqs = hull_halfspaces(self.tool.hull_points)
+        h = v0.cfg.hydraulics
+        self._vmax = np.array([[h.lift.v_extend, h.tilt.v_extend, h.steer.v_extend],
+                               [h.lift.v_retract, h.tilt.v_retract, h.steer.v_retract]])
+        self.soil_cfg = load_soil_config(preset=cfg.preset, overrides=cfg.soil_overrides or None)
+        self._pile_cfg = self.soil_cfg.pile
+        spacing = self.soil_cfg.resolution.dx / np.asarray(self.soil_cfg.resolution.ppc, float)
+        p_vol = float(np.prod(spacing))
+        n_nominal = self._pile_cfg.mass / self.soil_cfg.material.density / p_vol
+        max_p = self.soil_cfg.domain.max_particles or int(n_nominal * 1.25) + 1000
+        self.soil = MPMSolver(n_envs=self.n_envs, max_particles=max_p, cfg=self.soil_cfg, drift=self.drift)
+        self.soil.set_tool_geometry(self.tool)
+        self.p_spacing = np.asarray(self.soil.p_spacing, float)
+        self._t = np.zeros(self.n_envs)
+        self._m: list[Measurements | None] = [None] * self.n_envs
+        self._soil_force = np.zeros((self.n_envs, 3))
+        self._x_cache = None
+        self._hm_cache: dict[int, Any] = {}
+        self.last_substeps = 0
+        self.n_hx = int(math.ceil((self.drift.length - self.soil.x_min) / HEIGHTMAP_DX))
+        self.n_hy = int(math.ceil(self.drift.width / HEIGHTMAP_DX))
+        self.hx0 = self.drift.length - self.n_hx * HEIGHTMAP_DX
+        self.hy0 = -0.5 * self.n_hy * HEIGHTMAP_DX
+        for i in range(self.n_envs):
+            self.reset_vehicle(i, cfg.start_x, 0.0, 0.0)
+
+    # ------------------------------------------------------------------ piles
+    def _pile_key(self, shape: str) -> str:
+        rc, mc, pc = self.soil_cfg.resolution, self.soil_cfg.material, self._pile_cfg
+        desc = json.dumps({"v": 3, "shape": shape, "dx": rc.dx, "ppc": list(rc.ppc), "E": mc.youngs_modulus,
+                           "nu": mc.poisson_ratio, "phi": mc.friction_angle_deg, "c": mc.cohesion,
+                           "rho": mc.density, "model": mc.model, "mass": pc.mass, "slope": pc.face_slope_deg,
+                           "relief": pc.lateral_relief, "settle": [pc.settle_time, pc.settle_damping, pc.rest_time],
+                           "drift": [self.drift.width, self.drift.height, self.drift.length, self.drift.pile_depth]},
+                          sort_keys=True)
+        return f"{self.cfg.preset}_{shape}_{hashlib.sha1(desc.encode()).hexdigest()[:10]}"
+
+    def initial_pile_particles(self, shape: str) -> np.ndarray:
+        """Particle positions of an unsettled initial pile of `shape` (on the solver's lattice)."""
+        d, pc = self.drift, self._pile_cfg
+        sp = self.p_spacing
+        dx = self.soil.dx
+        ox, oy, oz = self.soil.origin
+        # lattice aligned with the grid: ppc particles per cell per axis, at the sub-cell centres
+        def axis(lo, hi, o, s):
+            k0 = math.ceil((lo - o) / s - 0.5)
+            k1 = math.floor((hi - o) / s - 0.5)
+            return o + (np.arange(k0, k1 + 1) + 0.5) * s
+        toe = d.pile_start_x
+        xs = axis(toe, d.length - 1e-6, ox, sp[0])
+        ys = axis(-d.half_width + 1e-6, d.half_width - 1e-6, oy, sp[1])
+        zs = axis(1e-6, d.height, oz, sp[2])
+        vol_target = pc.mass / self.soil_cfg.material.density
+        p_vol = float(np.prod(sp))
+        X, Y, ZZ = np.meshgrid(xs, ys, zs, indexing="ij")
+        inside = self.soil.inside_domain(np.stack([X.ravel(), Y.ravel(), ZZ.ravel()], 1)).reshape(X.shape)
+
+        def count(crest):
+            Z = pile_surface(shape, xs, ys, crest, d, toe, pc.face_slope_deg, pc.lateral_relief)
+            keep = (ZZ < Z[:, :, None]) & inside
+            return keep, int(keep.sum())
+        lo, hi = 0.2, d.wall_height - 0.2
+        if count(hi)[1] * p_vol < vol_target:
+            raise ValueError(f"pile mass {pc.mass} kg does not fit the drift with face slope {pc.face_slope_deg} deg")
+        for _ in range(30):  # bisection on the crest height for the target volume
+            crest = 0.5 * (lo + hi)
+            lo, hi = (crest, hi) if count(crest)[1] * p_vol < vol_target else (lo, crest)
+        keep, _ = count(hi)
+        return np.stack([X[keep], Y[keep], ZZ[keep]], axis=1)
+
+    def _settled_pile(self, i: int, shape: str) -> dict:
+        """A settled generation-0 pile (cached on disk per resolution, material and pile config)."""
+        key = self._pile_key(shape)
+        path = CACHE_DIR / f"{key}.npz"
+        if path.exists():
+            z = np.load(path)
+            return {k: z[k] for k in z.files}
+        pc = self._pile_cfg
+        self.soil.disable_tool(i)
+        self.soil.set_material(i, density=self.soil_cfg.material.density, penetration_force_scaling=1.0)
+        self.soil.set_particles(i, self.initial_pile_particles(shape))
+        # settling runs every env's soil; the others are restored afterwards
+        others = {j: self.soil.export(j) for j in range(self.n_envs) if j != i and self.soil.particle_count(j) > 0}
+        t = 0.0
+        while t < pc.settle_time - 1e-9:
+            self.soil.step(0.1, damping=pc.settle_damping)
+            t += 0.1
+        t = 0.0
+        while t < pc.rest_time - 1e-9:
+            self.soil.step(0.1)
+            t += 0.1
+        st = self.soil.export(i)
+        state = {k: st[k] for k in ("x", "v", "stress", "J", "C", "state")}
+        for j, sj in others.items():
+            self.soil.set_particles(j, sj["x"], sj["v"], sj["stress"], sj["J"], sj["C"], sj["state"])
+        CACHE_DIR.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez_compressed(tmp, **state)
+        os.replace(tmp, path)
+        return state
+
+    def reset_pile(self, i: int, shape: str, density: float, penetration_scaling: float, state=None, seed: int = 0):
+        st = self._settled_pile(i, shape) if state is None else state
+        self.soil.disable_tool(i)
+        # the settled state was made at the nominal density; set_material rescales its stress
+        self.soil.set_material(i, density=self.soil_cfg.material.density, penetration_force_scaling=1.0)
+        self.soil.set_particles(i, st["x"], st["v"], st["stress"], st["J"], st["C"], st["state"])
+        self.soil.set_material(i, density=float(density), penetration_force_scaling=float(penetration_scaling))
+        self.soil.reset_errors(i)
+        self._invalidate()
+
+    def save_pile(self, i: int) -> dict:
+        st = self.soil.export(i)
+        return {k: st[k].copy() for k in ("x", "v", "stress", "J", "C", "state")}
+
+    # ------------------------------------------------------------------ vehicle
+    def reset_vehicle(self, i: int, x: float, y: float, yaw: float) -> None:
+        """Dump the bucket's contents (remove the particles inside its hull), put the loader at
+        its start pose (a fresh PyBullet world: bit-reproducible)."""
+        if self.soil.particle_count(i) > 0:
+            mask = self._in_bucket_mask(i)
+            if mask.any():
+                self.soil.remove_particles(i, mask)
+        veh = self.vehicles[i]
+        veh.reset(start_pose=(x, y, yaw))
+        veh.set_gear(1)
+        veh.pop_control_step()
+        self.soil.disable_tool(i)
+        self._t[i] = 0.0
+        self._soil_force[i] = 0.0
+        self._invalidate()
+        self._m[i] = self._measure(i, {"tilt": 0.0, "lift": 0.0, "steer": 0.0, "engine": 0.0,
+                                       "wheel_spin": False, "wall_contact": False})
+
+    def seed(self, i: int, seed: int) -> None:
+        """The world itself draws no randomness (piles come from the env's generator)."""
+
+    # ------------------------------------------------------------------ stepping
+    def _commands(self, a: np.ndarray) -> tuple[float, float, float, float]:
+        a = np.clip(np.asarray(a, float), -1, 1)
+        v = np.where(a[1:] >= 0, a[1:] * self._vmax[0], a[1:] * self._vmax[1])
+        return float(a[0]), float(v[0]), float(v[1]), float(v[2])
+
+    def step(self, actions: np.ndarray, active: np.ndarray) -> None:
+        """One control step for the active environments (the soil of all advances together)."""
+        cfg = self.cfg
+        actions = np.asarray(actions, float)
+        active = np.asarray(active, bool)
+        for i in np.flatnonzero(active):
+            self.vehicles[i].set_command(*self._commands(actions[i]))
+        n_phys = cfg.physics_steps_per_control
+        fsum = np.zeros((self.n_envs, 3))
+        subs = 0
+        has_soil = np.array([self.soil.particle_count(i) > 0 for i in range(self.n_envs)])
+        for _ in range(n_phys):
+            if has_soil.any():
+                pos = np.zeros((self.n_envs, 3)); quat = np.zeros((self.n_envs, 4)); quat[:, 3] = 1
+                lv = np.zeros((self.n_envs, 3)); av = np.zeros((self.n_envs, 3))
+                for i, veh in enumerate(self.vehicles):
+                    p, q = veh.bucket_pose()
+                    pos[i], quat[i] = p, q
+                    if active[i]:
+                        lv[i], av[i] = veh.bucket_velocity()
+                self.soil.set_tool_state(pos, quat, lv, av)
+                res = self.soil.step(cfg.physics_dt)
+                subs += res.substeps
+                force, torque = res.force, res.torque
+            else:
+                force = torque = np.zeros((self.n_envs, 3))
+            for i in np.flatnonzero(active):
+                veh = self.vehicles[i]
+                veh.apply_bucket_wrench(force[i], torque[i])
+                veh.step_physics(1)
+                fsum[i] += force[i]
+        self.last_substeps = subs
+        self._invalidate()
+        for i in np.flatnonzero(active):
+            self._t[i] += cfg.control_dt
+            self._soil_force[i] = fsum[i] / n_phys
+            ev = self.vehicles[i].pop_control_step()
+            self._m[i] = self._measure(i, ev)
+
+    # ------------------------------------------------------------------ measurements
+    def _invalidate(self):
+        self._x_cache = None
+        self._hm_cache = {}
+
+    def _positions(self, i: int) -> np.ndarray:
+        # whole-field read once per control step, shared by all envs' queries
+        if self._x_cache is None:
+            self._x_cache = (self.soil.x.to_numpy(), self.soil.n_part.to_numpy())
+        x, n = self._x_cache
+        return x[i, :int(n[i])].astype(np.float64)
+
+    def _in_bucket_mask(self, i: int) -> np.ndarray:
+        x = self._positions(i)
+        pos, quat = self.vehicles[i].bucket_pose()
+        R = quat_to_matrix(quat)
+        local = (x - pos) @ R
+        return inside_hull(local, self.hull_eqs)
+
+    def loaded_mass(self, i: int) -> float:
+        if self.soil.particle_count(i) == 0:
+            return 0.0
+        return float(self._in_bucket_mask(i).sum()) * self.soil.particle_mass(i)
+
+    def _measure(self, i: int, ev: dict) -> Measurements:
+        veh = self.vehicles[i]
+        st = veh.actuator_state()
+        fp, _ = veh.front_frame_pose()
+        slip = veh.wheel_slip()
+        return Measurements(
+            t=float(self._t[i]), front_pos=np.array([fp[0], fp[1], 0.0]), front_yaw=veh.front_yaw(),
+            ground_speed=veh.front_speed(), articulation=float(veh.articulation_angle),
+            cyl_pos=np.asarray(st["cylinder_pos"], float), cyl_vel=np.asarray(st["cylinder_vel"], float),
+            cyl_force=np.asarray(st["cylinder_force"], float), lift_frac=veh.lift_fraction(),
+            tilt_frac=veh.tilt_fraction(), tilt_flat_frac=veh.tilt_flat_fraction(),
+            shaft_speed=veh.center_shaft_speed(), wheel_slip=float(np.max(np.abs(slip))),
+            wheel_spin=bool(ev["wheel_spin"]), wall_contact=bool(ev["wall_contact"]),
+            bucket_tip=np.asarray(veh.bucket_tip(), float), soil_force=self._soil_force[i].copy(),
+            loaded_mass=self.loaded_mass(i),
+            work={k: float(ev[k]) for k in ("tilt", "lift", "steer", "engine")})
+
+    def measure(self, i: int) -> Measurements:
+        return self._m[i]
+
+    def heightmap(self, i: int):
+        """(h (nx, ny), x0, y0, dx): top of the particles outside the bucket per 0.32 m column
+        over the soil domain (x from the domain's open end to the face), 0 = floor."""
+        if i in self._hm_cache:
+            return self._hm_cache[i]
+        h = np.zeros((self.n_hx, self.n_hy))
+        if self.soil.particle_count(i) > 0:
+            x = self._positions(i)
+            x = x[~self._in_bucket_mask(i)]
+            ix = np.clip(((x[:, 0] - self.hx0) / HEIGHTMAP_DX).astype(int), 0, self.n_hx - 1)
+            iy = np.clip(((x[:, 1] - self.hy0) / HEIGHTMAP_DX).astype(int), 0, self.n_hy - 1)
+            np.maximum.at(h.reshape(-1), ix * self.n_hy + iy, x[:, 2] + 0.5 * self.p_spacing[2])
+        # vertices at column centres
+        out = (h, self.hx0 + 0.5 * HEIGHTMAP_DX, self.hy0 + 0.5 * HEIGHTMAP_DX, HEIGHTMAP_DX)
+        self._hm_cache[i] = out
+        return out
+
+    def vehicle_boxes(self, i: int):
+        return self.vehicles[i].vehicle_boxes()
+
+    def lidar_rays(self, i: int):
+        return self.vehicles[i].lidar_rays()
+
+    def particles(self, i: int) -> np.ndarray:
+        return self._positions(i)
+
+    def close(self) -> None:
+        for v in self.vehicles:
+            v.close()
