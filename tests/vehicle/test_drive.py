@@ -91,3 +91,29 @@ def test_side_wall_contact_when_driving_into_it():
     cps = L.bc.getContactPoints(L.body, L.walls)
     assert all(c[6][1] > L.drift.half_width - 0.2 for c in cps)
     L.close()
+
+
+def test_articulated_steering_turning_radius(flat_loader):
+    """Driving at a fixed articulation angle g, the front axle centre circles with the kinematic
+    radius of an articulated machine with the waist midway: R = (a + b cos g) / sin g."""
+    import math
+    L = flat_loader
+    L.set_gear(1)
+    L.set_command(0.0, steer=1.0)
+    for _ in range(int(5 / L.dt)):
+        L.step_physics()
+    L.set_command(0.6, steer=0.0)
+    pts = []
+    for k in range(int(30 / L.dt)):
+        L.step_physics()
+        if k % 16 == 0 and k * L.dt > 8:
+            ls = L.bc.getLinkStates(L.body, L.j_wheels[:2])
+            pts.append(0.5 * (np.array(ls[0][0]) + np.array(ls[1][0]))[:2])
+    pts = np.array(pts)
+    A = np.c_[2 * pts, np.ones(len(pts))]
+    c = np.linalg.lstsq(A, (pts ** 2).sum(1), rcond=None)[0]
+    R = math.sqrt(c[2] + c[0] ** 2 + c[1] ** 2)
+    g = abs(L.articulation_angle)
+    a = b = 0.5 * L.cfg.chassis.wheelbase
+    assert g > math.radians(30)
+    assert R == pytest.approx((a + b * math.cos(g)) / math.sin(g), rel=0.05)
