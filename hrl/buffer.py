@@ -16,7 +16,7 @@ class ReplayBuffer:
     def __init__(self, codec: ObsCodec, act_dim: int, capacity: int, seed: int = 0):
         self.codec, self.act_dim, self.capacity = codec, act_dim, int(capacity)
         self.obs = {k: np.zeros((self.capacity, *shape), dtype=dt) for k, (shape, dt) in codec.storage_specs().items()}
-        self.next_obs = {k: np.zeros_like(v) for k, v in self.obs.items()}
+        self.next_obs = {k: np.zeros(v.shape, v.dtype) for k, v in self.obs.items()}  # lazily paged, like obs
         self.actions = np.zeros((self.capacity, act_dim), dtype=np.float32)
         self.rewards = np.zeros((self.capacity, 1), dtype=np.float32)
         self.terminated = np.zeros((self.capacity, 1), dtype=np.float32)
@@ -53,12 +53,13 @@ class ReplayBuffer:
 
     # ---- checkpointing ------------------------------------------------------------------------------------
     def state_dict(self) -> dict:
+        """The filled part of the buffer as *views* (no copy of a GB-sized buffer): serialise it at once."""
         n = self.size
         return {"capacity": self.capacity, "act_dim": self.act_dim, "ptr": self.ptr, "size": n, "added": self.added,
-                "obs": {k: v[:n].copy() for k, v in self.obs.items()},
-                "next_obs": {k: v[:n].copy() for k, v in self.next_obs.items()},
-                "actions": self.actions[:n].copy(), "rewards": self.rewards[:n].copy(),
-                "terminated": self.terminated[:n].copy(), "rng": self.rng.bit_generator.state}
+                "obs": {k: v[:n] for k, v in self.obs.items()},
+                "next_obs": {k: v[:n] for k, v in self.next_obs.items()},
+                "actions": self.actions[:n], "rewards": self.rewards[:n],
+                "terminated": self.terminated[:n], "rng": self.rng.bit_generator.state}
 
     def load_state_dict(self, d: dict) -> None:
         if d["capacity"] != self.capacity or d["act_dim"] != self.act_dim:
