@@ -52,7 +52,7 @@ hydraulics:
   force_scale: [0.0, 0.55, 1.0, 1.0]     # [ours] "max force limited by engine speed" [paper]
   flow_scale_rpm: [0.0, 2100.0, 2400.0]
   flow_scale: [0.0, 1.0, 1.0]            # [ours] pump flow ~ engine speed
-  lift: {count: 2, bore: 0.205, v_extend: 0.116, v_retract: 0.195}   # raise ~7.5 s, lower ~4.5 s [approx]
+  lift: {count: 2, bore: 0.215, v_extend: 0.116, v_retract: 0.195}   # raise ~7.5 s, lower ~4.5 s [approx]
   tilt: {count: 1, bore: 0.24, v_extend: 0.38, v_retract: 0.46}      # dump ~2.5 s [approx]
   steer: {count: 2, bore: 0.13, v_extend: 0.20, v_retract: 0.20}     # [ours]
   lift_frame_pin: [-0.3, -1.3]

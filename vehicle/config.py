@@ -118,7 +118,7 @@ class HydraulicsConfig:
     # cylinder speed limit scales with pump flow ~ engine speed; 1 at rated speed [ours]
     flow_scale_rpm: List[float] = field(default_factory=lambda: [0.0, 2100.0, 2400.0])
     flow_scale: List[float] = field(default_factory=lambda: [0.0, 1.0, 1.0])
-    lift: CylinderConfig = field(default_factory=lambda: CylinderConfig(2, 0.205, 0.116, 0.195))
+    lift: CylinderConfig = field(default_factory=lambda: CylinderConfig(2, 0.215, 0.116, 0.195))
     tilt: CylinderConfig = field(default_factory=lambda: CylinderConfig(1, 0.24, 0.38, 0.46))
     steer: CylinderConfig = field(default_factory=lambda: CylinderConfig(2, 0.13, 0.20, 0.20))
     # pins, (x, z) relative to the boom pivot on the front frame (lift_frame, tilt_frame), on the

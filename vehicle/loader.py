@@ -130,6 +130,7 @@ class Loader:
         self._p_link = functools.partial(p.getLinkState, physicsClientId=cid)
         self._p_links = functools.partial(p.getLinkStates, physicsClientId=cid)
         self._p_contacts = functools.partial(p.getContactPoints, physicsClientId=cid)
+        self._p_ext_torque = functools.partial(p.applyExternalTorque, physicsClientId=cid)
         self._start_pose_override = None if start_pose is None else [float(v) for v in start_pose]
         self.reset(seed=seed)
 
@@ -282,6 +283,7 @@ class Loader:
         r = cfg.chassis.wheel_radius
         d = cfg.drivetrain
         motors = self._p_motors
+        p_torque = self._p_ext_torque
         VEL, TORQUE, ZERO4 = p.VELOCITY_CONTROL, p.TORQUE_CONTROL, [0.0] * 4
         N_rr = cfg.drivetrain.rolling_resistance * self.mass_layout.total_mass * cfg.gravity / 4.0 * r
         for _ in range(n):
@@ -334,6 +336,16 @@ class Loader:
             # force but, solved inside the step, can never reverse the motion (an explicit damper of
             # this size on the 1.1 t wheel is unstable at dt = 1/64 s)
             motors(body, self.j_tyres, VEL, targetVelocities=ZERO4, forces=[c_t * abs(qd[8 + i]) for i in range(4)])
+            # the tilt cylinder pushes on the front frame and on the Z-bar crank (on the boom): besides
+            # the bucket torque F dL/dq_bucket (the bucket motor) it exerts F dL/dq_boom on the boom
+            # joint; applied as a torque couple on boom and front frame about the boom axis, with F
+            # from the last step
+            T_tb = self._hyd_force[1] * dLq
+            if T_tb != 0.0:
+                m = p.getMatrixFromQuaternion(self._p_link(body, self.j_waist, computeForwardKinematics=1)[5])
+                ax = (-m[1] * T_tb, -m[4] * T_tb, -m[7] * T_tb)  # boom axis = front frame -y
+                p_torque(body, self.j_boom, ax, p.WORLD_FRAME)
+                p_torque(body, self.j_waist, (-ax[0], -ax[1], -ax[2]), p.WORLD_FRAME)
             if self._wrench is not None:
                 pos = bc.getLinkState(body, self.j_bucket, computeForwardKinematics=1)[4]
                 bc.applyExternalForce(body, self.j_bucket, self._wrench[0], pos, bc.WORLD_FRAME)
@@ -344,7 +356,6 @@ class Loader:
             # ---- energy (work over this step with the post-step rates)
             e = self.energy
             e.lift += abs(tau[0] * qd[0]) * dt
-            e.tilt += abs(tau[1] * qd[1]) * dt
             e.steer += abs(tau[2] * qd[2]) * dt
             e.engine += max(self.drivetrain.T_engine, 0.0) * self.drivetrain.w_e * dt
             # cylinder forces and velocities from the joint torques (virtual work)
@@ -352,6 +363,7 @@ class Loader:
             arm_l, dLq, dLth, arm_s = self._kin
             self._hyd_force = [tau[0] / arm_l, tau[1] / dLth, tau[2] / arm_s]
             self._hyd_vel = [arm_l * qd[0], dLq * qd[0] + dLth * qd[1], arm_s * qd[2]]
+            e.tilt += abs(self._hyd_force[1] * self._hyd_vel[1]) * dt  # F v of the tilt cylinder
             # ---- events over the control interval
             if not self._spin_since_mark and self.wheels_spinning():
                 self._spin_since_mark = True

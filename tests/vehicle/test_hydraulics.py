@@ -151,7 +151,7 @@ def test_force_limit_follows_engine_speed_under_load():
         L.set_command(throttle)
         for _ in range(64):
             L.step_physics()
-        L.apply_bucket_wrench([0.0, 0.0, -26000 * 9.81])  # 26 t on the bucket pivot
+        L.apply_bucket_wrench([0.0, 0.0, -32000 * 9.81])  # 32 t on the bucket pivot
         L.set_command(throttle, lift=0.04)  # below the flow limit even at idle (0.116 x 785/2100 = 0.043)
         for _ in range(96):
             L.step_physics()
@@ -163,7 +163,7 @@ def test_force_limit_follows_engine_speed_under_load():
     v_idle, f_idle, fmax_idle, rpm_idle = lift_rate(0.0)
     assert rpm_full > 2000 and rpm_idle < 900
     # (the velocity motor tracks within ~2 % under this load with 30 solver iterations, ~10 % with 20)
-    assert v_full > 0.95 * 0.04, "at full engine speed the lift carries 26 t"
+    assert v_full > 0.95 * 0.04, "at full engine speed the lift carries 32 t"
     assert f_full < 0.8 * fmax_full  # not saturated at full engine speed
     assert v_idle < 0.5 * v_full, "at idle the force limit must hold the lift back"
     assert f_idle == pytest.approx(fmax_idle, rel=0.03)  # saturated at the idle force limit
