@@ -123,6 +123,7 @@ class TrainConfig:
     train_mpa: bool = False
     ma_deterministic_when_frozen: bool = True
     init_ma: Optional[str] = None     # checkpoint/policy file to start the MA from (stage 2 and 3)
+    ma_controller: Optional[str] = None  # a frozen loading controller spec (e.g. alc:...) in place of the SAC MA
     init_mpa: Optional[str] = None
     target_y_range: list[float] = field(default_factory=lambda: [-2.75, 2.75])  # m, used if the env has none
     curriculum: list[Lesson] = field(default_factory=lambda: [Lesson(0, 20, 0)])
@@ -147,6 +148,8 @@ class TrainConfig:
         if self.kind == "options":
             require(self.train_ma or self.train_mpa, "options kind: train_ma or train_mpa must be true")
             require(not (self.train_mpa and self.high_level != "mpa"), "train_mpa needs high_level: mpa")
+            require(not (self.ma_controller and (self.train_ma or self.init_ma)),
+                    "ma_controller (a frozen scripted MA) excludes train_ma and init_ma")
         if self.kind == "ppo":
             require(self.ppo_iterations > 0, "ppo kind needs ppo_iterations > 0")
 

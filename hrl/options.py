@@ -43,6 +43,11 @@ class OptionsTrainer(Run):
         ma_cfg, mpa_cfg = (_with_net(c, init[n]) if n in init else c for n, c in (("ma", cfg.ma), ("mpa", cfg.mpa)))
         self.ma = SAC(self.env.observation_space, self.env.action_space, ma_cfg, cfg.device, seed=cfg.seed)
         self.agents = {"ma": self.ma}
+        self.ma_controller = None
+        if cfg.ma_controller:  # the MPA over a frozen scripted loading controller (e.g. the ALC)
+            from hrl.controllers import load_loading_controller
+            self.ma_controller = load_loading_controller(cfg.ma_controller, cfg.device)
+            del self.agents["ma"]
         self.mpa = None
         if cfg.high_level == "mpa":
             self.mpa = SAC(position_space(self.env), spaces.Box(-1.0, 1.0, (1,), np.float32), mpa_cfg,
@@ -87,9 +92,16 @@ class OptionsTrainer(Run):
         obs, _ = env.reset(seed=int(self.rng.integers(2**31)), options={"target_y": y})
         codes = ma.encode(obs)
         deterministic = (not cfg.train_ma) and cfg.ma_deterministic_when_frozen
+        ctl = self.ma_controller
+        if ctl is not None:
+            if hasattr(ctl, "bind"):
+                ctl.bind(env)
+            ctl.reset(y)
         ret, done, info, upd = 0.0, False, {}, {}
         while not done:
-            if cfg.train_ma:
+            if ctl is not None:
+                a = np.asarray(ctl.act(obs), np.float32)
+            elif cfg.train_ma:
                 ma.observe(codes)
                 a = ma.act(codes) if (ma.ready() or self.pretrained["ma"]) else ma.random_action()
             else:

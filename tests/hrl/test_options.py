@@ -88,3 +88,14 @@ def test_rlpd_prior_buffer_from_a_controller(tmp_path, tiny):
     assert len(tr.ma.prior) > 0
     b = tr.ma.sample_batch()
     assert b["actions"].shape[0] == tr.ma.sac.batch_size
+
+
+def test_mpa_over_a_frozen_scripted_loading_controller(tmp_path, tiny):
+    """ma_controller: the MPA trained above a scripted MA (e.g. the ALC) instead of a SAC MA."""
+    tr = OptionsTrainer(load_train_config(tiny(tmp_path / "alc", total_loadings=6, checkpoint_every=6,
+                                               high_level="mpa", train_ma=False, train_mpa=True,
+                                               ma_controller="py:hrl.testing:make_toy_alc")))
+    r = tr.train()
+    assert "ma" not in tr.agents and r["mpa_updates"] > 0 and len(tr.mpa.buffer) == 6
+    with pytest.raises(ConfigError, match="ma_controller"):
+        load_train_config(tiny(tmp_path, total_loadings=1, ma_controller="alc", train_ma=True))
