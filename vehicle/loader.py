@@ -19,6 +19,7 @@ import contextlib
 import functools
 import math
 import os
+import shutil
 import sys
 from dataclasses import dataclass, field
 
@@ -159,6 +160,8 @@ class Loader:
         fa = cfg.mass.front_axle_load_fraction
         sag = 0.5 * cfg.mass.total * cfg.gravity / (2 * cfg.tyre.stiffness)
         z = cfg.chassis.waist_height - sag + 0.005  # tyres settle onto the floor
+        if not self.urdf_path or not os.path.exists(self.urdf_path):  # removed (close, tmp cleaning)
+            self.urdf_path, self.mass_layout = write_urdf(self.cfg)
         self.body = bc.loadURDF(self.urdf_path, [x, y, z], bc.getQuaternionFromEuler([0, 0, yaw]),
                                 flags=bc.URDF_USE_INERTIA_FROM_FILE)
         names = {bc.getJointInfo(self.body, j)[12].decode(): j for j in range(bc.getNumJoints(self.body))}
@@ -634,10 +637,18 @@ class Loader:
         return cid
 
     def close(self) -> None:
-        try:
-            self.bc.disconnect()
-        except Exception:
-            pass
+        """Disconnect the physics client and remove the temporary URDF."""
+        bc = getattr(self, "bc", None)
+        if bc is not None:
+            try:
+                bc.disconnect()
+            except Exception:
+                pass
+            self.bc = None
+        path = getattr(self, "urdf_path", None)
+        if path:
+            shutil.rmtree(os.path.dirname(path), ignore_errors=True)
+            self.urdf_path = None
 
     def __del__(self):
         self.close()
