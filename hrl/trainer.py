@@ -111,7 +111,10 @@ class Run:
         if missing:
             raise ValueError(f"{path} lacks agents {sorted(missing)}")
         for k, a in self.agents.items():
-            a.load_state_dict(state["agents"][k])
+            try:
+                a.load_state_dict(state["agents"][k])
+            except (RuntimeError, ValueError, KeyError) as e:  # e.g. network sizes changed in the config
+                raise ValueError(f"{path}: agent '{k}' does not fit this run's config: {e}") from None
         self.counters.update(state["counters"])
         self.returns = deque(state["returns"], maxlen=100)
         ckpt.set_rng_state(state["rng"])

@@ -119,3 +119,13 @@ def test_cli_refuses_to_overwrite_and_resumes(tmp_path, capsys):
     assert state["counters"]["steps"] == 400 and state["counters"]["cpu_s"] > 0
     assert train_main(["train_pendulum", "--out", str(tmp_path / "x"), "nosuchkey=1"]) == 2
     assert "nosuchkey" in capsys.readouterr().err
+
+
+def test_resume_with_changed_networks_names_the_problem(tmp_path):
+    SACTrainer(_pendulum(tmp_path / "r", 200)).train()
+    cfg = _pendulum(tmp_path / "r", 400)
+    cfg.ma.net.vector_fc = [64, 64]
+    before = (tmp_path / "r" / "checkpoints" / "last.pt").read_bytes()
+    with pytest.raises(ValueError, match="agent 'ma' does not fit"):
+        SACTrainer(cfg).train(resume=True)
+    assert (tmp_path / "r" / "checkpoints" / "last.pt").read_bytes() == before
