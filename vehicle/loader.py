@@ -27,6 +27,7 @@ import numpy as np
 import pybullet as p
 from pybullet_utils import bullet_client
 
+from lhd_common.config import ConfigError
 from lhd_common.drift import DriftGeometry, load_drift
 from lhd_common.geometry import ToolGeometry, quat_to_matrix
 from .config import VehicleConfig, load_vehicle_config
@@ -109,11 +110,10 @@ class Loader:
         self.zbar = ZBarKinematics(h.tilt_frame_pin, h.zbar_crank_pivot, h.zbar_crank_lower, h.zbar_crank_upper,
                                    h.zbar_lower_dir, E, cfg.bucket.link_pin)
         self.steer_kin = SteerKinematics(h.steer_rear_pin, h.steer_front_pin)
-        for th in np.linspace(math.radians(ch.bucket_range_deg[0]), math.radians(ch.bucket_range_deg[1]), 9):
-            for q in (0.0, math.radians(ch.boom_range_deg)):
-                if self.zbar.crank_F(float(th)) is None:
-                    raise ValueError(f"Z-bar cannot close at bucket angle {math.degrees(th):.1f} deg: "
-                                     "check 'hydraulics.zbar_*' and 'chassis.bucket_range_deg'")
+        for th in np.linspace(math.radians(ch.bucket_range_deg[0]), math.radians(ch.bucket_range_deg[1]), 33):
+            if self.zbar.crank_F(float(th)) is None:
+                raise ConfigError(f"Z-bar cannot close at bucket angle {math.degrees(th):.1f} deg: "
+                                  "check 'hydraulics.zbar_*' and 'chassis.bucket_range_deg'")
         self._th_lo, self._th_hi = (math.radians(v) for v in ch.bucket_range_deg)
         self.force_scale = Table(h.force_scale_rpm, h.force_scale)
         self.flow_scale = Table(h.flow_scale_rpm, h.flow_scale)

@@ -177,3 +177,8 @@ def test_vehicle_boxes_and_fractions():
     assert abs(L.tilt_fraction() - L.tilt_flat_fraction()) < 0.15
     assert abs(L.front_yaw()) < 0.01
     L.close()
+
+
+def test_linkage_that_cannot_close_is_a_config_error():
+    with pytest.raises(ConfigError, match="Z-bar"):
+        Loader(overrides={"chassis": {"bucket_range_deg": [-80.0, 45.0]}})
