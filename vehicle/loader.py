@@ -254,6 +254,12 @@ class Loader:
     def clear_bucket_wrench(self) -> None:
         self._wrench = None
 
+    def cylinder_speed_limits(self) -> dict:
+        """Data-sheet cylinder speeds (m/s) at rated engine speed: {group: (extend, retract)}, for
+        mapping normalised actions onto target velocities (the limits scale with pump flow)."""
+        h = self.cfg.hydraulics
+        return {g: (getattr(h, g).v_extend, getattr(h, g).v_retract) for g in ("lift", "tilt", "steer")}
+
     def step(self, throttle=0.0, lift=0.0, tilt=0.0, steer=0.0, n_physics: int = 1) -> None:
         self.set_command(throttle, lift, tilt, steer)
         self.step_physics(n_physics)
