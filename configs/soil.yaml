@@ -1,0 +1,29 @@
+# Soil (muck pile) model: soil_mpm. SI units. See docs/soil_mpm.md for the formulation.
+preset: train
+material:
+  model: mohr_coulomb        # or drucker_prager (cone fitted to MC, compression meridian)
+  youngs_modulus: 3.0e6      # Pa  [modelling shortcut: soft bulk muck; see docs]
+  poisson_ratio: 0.3
+  friction_angle_deg: 50.0   # [paper]
+  cohesion: 6000.0           # Pa [paper]
+  dilatancy_angle_deg: 0.0
+  tension_cutoff: -1.0       # Pa; < 0 = at the Mohr-Coulomb apex c/tan(phi)
+  density: 2700.0            # kg/m^3 [paper]
+  density_spread: 200.0      # +- kg/m^3 per pile [paper]
+tool:
+  friction: 0.5
+  margin_cells: 0.5
+  penetration_force_scaling: 1.0   # neutral; the paper samples 5..8 per pile
+  edge_band_cells: 1.0
+sleep:
+  enabled: true
+domain:
+  x_min: 15.0                # m; the drift face is at drift.length (configs/drift.yaml)
+pile:
+  shape: convex
+  mass: 350000.0             # kg (about 25 loadings of 13 t)
+presets:
+  train:                     # about the paper's 0.32 m AGX terrain grid
+    resolution: {dx: 0.32, ppc: [2, 2, 2], cfl: 0.4, max_dt: 5.0e-3}
+  fidelity:
+    resolution: {dx: 0.10, ppc: [2, 2, 2], cfl: 0.4, max_dt: 2.0e-3}

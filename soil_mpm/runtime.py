@@ -1,0 +1,64 @@
+"""Process-wide Taichi runtime guard.
+
+Taichi must be initialised exactly once per process: a second ``ti.init`` silently
+invalidates every existing field. :func:`init` calls ``ti.init`` the first time and, on later
+calls, checks that the requested settings match the running ones (raising
+:class:`RuntimeConfigError` otherwise). Every solver calls ``init()`` with no arguments, which
+accepts whatever is running (CPU, all cores, seed 0 by default).
+"""
+from __future__ import annotations
+
+import os
+import threading
+
+_lock = threading.Lock()
+_state: dict | None = None
+
+
+class RuntimeConfigError(RuntimeError):
+    """ti.init was already called with different settings."""
+
+
+def init(arch: str | None = None, threads: int | None = None, seed: int | None = None,
+         debug: bool = False) -> dict:
+    """Initialise Taichi once. ``arch``: "cpu" (default), "cuda", "vulkan", "gpu".
+
+    ``threads``: CPU threads (default: all cores). ``seed``: ti.random seed (the solver does not
+    use ti.random; all randomness comes from numpy). Returns the running settings.
+    Passing ``None`` for a setting accepts the running value.
+    """
+    global _state
+    with _lock:
+        if _state is not None:
+            req = {"arch": arch, "threads": threads, "seed": seed, "debug": debug if debug else None}
+            for k, v in req.items():
+                if v is not None and _state[k] != v:
+                    raise RuntimeConfigError(
+                        f"soil_mpm.runtime.init: taichi already initialised with {k}={_state[k]!r}; "
+                        f"cannot change it to {v!r} in this process (ti.init runs once per process)")
+            return dict(_state)
+        import taichi as ti
+        os.environ.setdefault("TI_OFFLINE_CACHE_FILE_PATH",
+                              os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), ".cache", "taichi"))
+        arch = arch or os.environ.get("LHD_TI_ARCH", "cpu")
+        archs = {"cpu": ti.cpu, "cuda": ti.cuda, "vulkan": ti.vulkan, "gpu": ti.gpu, "metal": ti.metal}
+        if arch not in archs:
+            raise RuntimeConfigError(f"soil_mpm.runtime.init: unknown arch '{arch}' (choose from {sorted(archs)})")
+        if threads is None:
+            env_t = os.environ.get("LHD_TI_THREADS")
+            threads = int(env_t) if env_t else (os.cpu_count() or 1)
+        if threads < 1:
+            raise RuntimeConfigError(f"soil_mpm.runtime.init: threads must be >= 1, got {threads}")
+        seed = 0 if seed is None else int(seed)
+        kw = dict(arch=archs[arch], random_seed=seed, debug=debug, default_fp=ti.f32,
+                  offline_cache=True, log_level=ti.WARN)
+        if arch == "cpu":
+            kw["cpu_max_num_threads"] = threads
+        ti.init(**kw)
+        _state = {"arch": arch, "threads": threads, "seed": seed, "debug": debug}
+        return dict(_state)
+
+
+def settings() -> dict | None:
+    """The running settings, or None before init()."""
+    return None if _state is None else dict(_state)
