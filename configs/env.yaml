@@ -25,3 +25,6 @@ pile:
 ma_camera: {width: 64, height: 36, hfov_deg: 90.0, position: [1.2, 0.0, 3.0], pitch_deg: 20.0, max_range: 20.0}
 mpa_camera: {width: 84, height: 44, hfov_deg: 70.0, position: [16.0, 0.0, 4.0], pitch_deg: 18.0, max_range: 20.0}
 lidar: {angles_deg: [-60.0, -30.0, 0.0, 30.0, 60.0], position: [1.2, 0.0, 2.9], max_range: 40.0}
+# soil_mpm config overrides (configs/soil.yaml); the settled initial piles are cached in .cache/piles/
+soil_overrides:
+  pile: {settle_time: 1.5, rest_time: 0.5}

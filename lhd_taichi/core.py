@@ -29,7 +29,7 @@ from .sensors import DepthCamera, FrameStacker, Lidar, Scene, boxes_mesh, height
 
 N_SCALARS = len(SCALAR_NAMES)
 RESET_OPTION_KEYS = ("target_y", "pile_shape", "reset_pile", "generation", "density", "penetration_scaling",
-                     "evaluation")
+                     "evaluation", "start_pose")
 
 
 @dataclass
@@ -150,7 +150,13 @@ class LoadingCore:
         if not math.isfinite(ty) or abs(ty) > self.cfg.target_y_range + 1e-9:
             raise ValueError(f"target_y must be finite with |target_y| <= {self.cfg.target_y_range} m, got {ty}")
         self.target_y = ty
-        self.world.reset_vehicle(self.i, self.cfg.start_x, 0.0, 0.0)
+        sp = opts.get("start_pose")
+        if sp is None:
+            sp = (self.cfg.start_x, 0.0, 0.0)
+        sp = tuple(float(v) for v in sp)
+        if len(sp) != 3 or not all(math.isfinite(v) for v in sp):
+            raise ValueError(f"start_pose must be finite (x, y, yaw), got {opts.get('start_pose')!r}")
+        self.world.reset_vehicle(self.i, *sp)
         m = self.world.measure(self.i)
         m.check_finite()
         self.last_m = m

@@ -124,6 +124,9 @@ class CoupledWorld:
             self.reset_vehicle(i, cfg.start_x, 0.0, 0.0)
 
     # ------------------------------------------------------------------ piles
+    def _toe_x(self) -> float:
+        return float(self.cfg.pile.toe_x) if self.cfg.pile.toe_x > 0 else float(self.drift.pile_start_x)
+
     def _pile_key(self, shape: str) -> str:
         rc, mc, pc = self.soil_cfg.resolution, self.soil_cfg.material, self._pile_cfg
         desc = json.dumps({"v": 3, "shape": shape, "dx": rc.dx, "ppc": list(rc.ppc), "E": mc.youngs_modulus,
@@ -132,6 +135,8 @@ class CoupledWorld:
                            "relief": pc.lateral_relief, "settle": [pc.settle_time, pc.settle_damping, pc.rest_time],
                            "drift": [self.drift.width, self.drift.height, self.drift.length, self.drift.pile_depth]},
                           sort_keys=True)
+        if self.cfg.pile.toe_x > 0:
+            desc += f"toe={self.cfg.pile.toe_x}"
         return f"{self.cfg.preset}_{shape}_{hashlib.sha1(desc.encode()).hexdigest()[:10]}"
 
     def initial_pile_particles(self, shape: str) -> np.ndarray:
@@ -145,7 +150,7 @@ class CoupledWorld:
             k0 = math.ceil((lo - o) / s - 0.5)
             k1 = math.floor((hi - o) / s - 0.5)
             return o + (np.arange(k0, k1 + 1) + 0.5) * s
-        toe = d.pile_start_x
+        toe = self._toe_x()
         xs = axis(toe, d.length - 1e-6, ox, sp[0])
         ys = axis(-d.half_width + 1e-6, d.half_width - 1e-6, oy, sp[1])
         zs = axis(1e-6, d.height, oz, sp[2])
@@ -206,7 +211,22 @@ class CoupledWorld:
         self.soil.set_particles(i, st["x"], st["v"], st["stress"], st["J"], st["C"], st["state"])
         self.soil.set_material(i, density=float(density), penetration_force_scaling=float(penetration_scaling))
         self.soil.reset_errors(i)
+        self._reset_soil_history(i)
         self._invalidate()
+
+    def _reset_soil_history(self, i: int) -> None:
+        """Make env i's soil run independent of what ran before a pile (re)load: zero its grid-speed
+        record (the CFL substep count reads it) and, with one env, the solver's substep counter
+        (the sleep-check cadence). With several envs the CFL substep count is shared (the max over
+        envs), so a batched run is reproducible as a whole, not env by env. Reads solver internals
+        (`v_slice`, `_substep_count`) until soil_mpm offers this as an API."""
+        soil = self.soil
+        if hasattr(soil, "v_slice"):
+            vs = soil.v_slice.to_numpy()
+            vs[i] = 0.0
+            soil.v_slice.from_numpy(vs)
+        if self.n_envs == 1 and hasattr(soil, "_substep_count"):
+            soil._substep_count = 0
 
     def save_pile(self, i: int) -> dict:
         st = self.soil.export(i)

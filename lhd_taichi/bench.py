@@ -1,0 +1,193 @@
+"""`lhd bench env` and `lhd bench alc`: one JSON line each on stdout (progress on stderr).
+
+bench env: control steps per second and the realtime factor (simulated s per wall-clock s)
+of one MuckingEnv and of N batched ones (MuckingVectorEnv, one soil solver), with the MA's full
+observation (depth image, lidar, stacked scalars) rendered every step, at the `train` preset.
+The loader drives into the pile under the ALC so that the soil near the bucket is awake (an
+idle world would flatter the figure). Piles are built (settled) and cached before timing.
+
+bench alc: the ALC over `--piles` initial piles x `--loadings` consecutive loadings each
+(default 4 x 10 = 40): mean and std of mass [t], productivity [t/s], energy [MJ], position
+error [m], and the failure rate.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+
+def _log(*a):
+    print(*a, file=sys.stderr, flush=True)
+
+
+def _cpu_info() -> dict:
+    try:
+        import psutil
+        return {"cpus": os.cpu_count(), "load_avg_1m": round(os.getloadavg()[0], 2),
+                "cpu_percent_other": None if psutil is None else None}
+    except Exception:
+        return {"cpus": os.cpu_count()}
+
+
+def _run_env(env_or_venv, steps: int, batched: bool, seed: int) -> tuple[float, int]:
+    from .alc import ALC
+    if batched:
+        venv = env_or_venv
+        obs, _ = venv.reset(seed=seed, options={"target_y": 0.0})
+        alcs = [ALC().bind(e) for e in venv.envs]
+        for a, e in zip(alcs, venv.envs):
+            a.reset(e.target_y)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            acts = np.stack([a.act(None) for a in alcs])
+            venv.step(acts)
+        return time.perf_counter() - t0, steps * venv.num_envs
+    env = env_or_venv
+    obs, _ = env.reset(seed=seed, options={"target_y": 0.0})
+    alc = ALC().bind(env)
+    alc.reset(env.target_y)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        obs, r, te, tr, info = env.step(alc.act(obs))
+        if te or tr:
+            obs, _ = env.reset()
+            alc.reset(env.target_y)
+    return time.perf_counter() - t0, steps
+
+
+def main_env(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="lhd bench env", description=__doc__.split("\n\n")[0])
+    p.add_argument("--config", default="env")
+    p.add_argument("--num-envs", type=int, default=4, help="batched environments (default 4)")
+    p.add_argument("--steps", type=int, default=64, help="timed control steps (default 64 = 4 s)")
+    p.add_argument("--warmup", type=int, default=72, help="untimed steps first (drive towards the pile)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="EnvConfig overrides (dotted keys)")
+    a = p.parse_args(argv)
+    from .config import load_env_config
+    from .envs import MuckingEnv
+    from .vector import MuckingVectorEnv
+    cfg = load_env_config(a.config, _overrides(a.set))
+    out = {"bench": "env", "preset": cfg.preset, "control_dt": cfg.control_dt,
+           "depth": [cfg.ma_camera.height, cfg.ma_camera.width], **_cpu_info()}
+    _log("building one environment (the first run settles and caches the piles) ...")
+    env = MuckingEnv(cfg, seed=a.seed)
+    env.reset(seed=a.seed, options={"target_y": 0.0, "pile_shape": "convex"})
+    _run_env(env, a.warmup, False, a.seed)
+    wall, n = _run_env(env, a.steps, False, a.seed + 1)
+    # restart from the start pose so the timed window includes the approach and the dig
+    out["single"] = {"steps_per_s": round(n / wall, 3), "realtime_factor": round(n * cfg.control_dt / wall, 3),
+                     "particles": int(env.world.soil.particle_count(0)), "substeps_per_control": env.world.last_substeps}
+    _log("single:", out["single"])
+    env.close()
+    if a.num_envs > 1:
+        venv = MuckingVectorEnv(a.num_envs, cfg, seed=a.seed)
+        venv.reset(seed=a.seed, options={"target_y": 0.0, "pile_shape": "convex"})
+        _run_env(venv, a.warmup, True, a.seed)
+        wall, n = _run_env(venv, a.steps, True, a.seed + 1)
+        out["batched"] = {"num_envs": a.num_envs, "steps_per_s": round(n / wall, 3),
+                          "realtime_factor_aggregate": round(n * cfg.control_dt / wall, 3),
+                          "realtime_factor_per_env": round(n * cfg.control_dt / wall / a.num_envs, 3)}
+        _log("batched:", out["batched"])
+        venv.close()
+    out["load_avg_1m_end"] = round(os.getloadavg()[0], 2)
+    print(json.dumps(out), flush=True)
+    return 0
+
+
+def _overrides(pairs: list[str]) -> dict:
+    """["a.b=1", "c=x"] -> nested dict with YAML-parsed values."""
+    import yaml
+    out: dict = {}
+    for kv in pairs:
+        if "=" not in kv:
+            raise SystemExit(f"override '{kv}' must be KEY=VALUE")
+        k, v = kv.split("=", 1)
+        node = out
+        parts = k.split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+        node[parts[-1]] = yaml.safe_load(v)
+    return out
+
+
+def run_alc_loadings(cfg, alc_cfg, piles=("convex", "concave", "left_skewed", "right_skewed"), loadings: int = 10,
+                     seed: int = 0, position_mode: str = "edge", progress: bool = True, env=None) -> list[dict]:
+    """The ALC over len(piles) x loadings consecutive loadings; one record per loading."""
+    from .alc import ALC
+    from .envs import MuckingEnv
+    from tqdm import tqdm
+    own = env is None
+    if own:
+        env = MuckingEnv(cfg, seed=seed)
+    alc = ALC(alc_cfg, position_mode=position_mode, target_range=cfg.target_y_range, seed=seed).bind(env)
+    recs = []
+    bar = tqdm(total=len(piles) * loadings, desc="ALC loadings", disable=not progress, file=sys.stderr)
+    for pi, shape in enumerate(piles):
+        env.unwrapped.reset_pile(pile_shape=shape, seed=seed + 1000 * pi)
+        for k in range(loadings):
+            y = float(alc.choose_position(env=env)[0]) * cfg.target_y_range
+            obs, _ = env.reset(seed=seed + 1000 * pi + k, options={"target_y": y})
+            alc.reset(y)
+            while True:
+                obs, r, te, tr, info = env.step(alc.act(obs))
+                if te or tr:
+                    break
+            rec = {k2: info[k2] for k2 in ("mass", "duration", "energy", "position_error", "failure", "fill_fraction",
+                                            "flatness", "pile_shape", "loading_index")}
+            rec["target_y"] = y
+            recs.append(rec)
+            bar.update(1)
+            bar.set_postfix(mass_t=f"{rec['mass'] / 1e3:.1f}", dur_s=f"{rec['duration']:.1f}")
+    bar.close()
+    if own:
+        env.close()
+    return recs
+
+
+def summarize(recs: list[dict]) -> dict:
+    m = np.array([r["mass"] for r in recs]) / 1e3
+    d = np.array([r["duration"] for r in recs])
+    e = np.array([r["energy"] for r in recs]) / 1e6
+    pe = np.array([r["position_error"] for r in recs])
+    f = np.array([r["failure"] for r in recs], bool)
+    prod = m / np.maximum(d, 1e-9)
+
+    def ms(x):
+        return [round(float(np.mean(x)), 3), round(float(np.std(x)), 3)] if len(x) else [None, None]
+    return {"loadings": len(recs), "mass_t": ms(m), "productivity_t_per_s": ms(prod), "energy_MJ": ms(e),
+            "position_error_m": ms(pe), "duration_s": ms(d), "failure_rate": round(float(f.mean()), 3) if len(f) else None,
+            "mass_completed_t": ms(m[~f])}
+
+
+def main_alc(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="lhd bench alc", description="ALC loading metrics (mass, productivity, energy, failures)")
+    p.add_argument("--config", default="env_eval", help="env config (default env_eval: density 2900 kg/m^3)")
+    p.add_argument("--alc", default="alc", help="ALC config (default configs/alc.yaml)")
+    p.add_argument("--piles", type=int, default=4, help="initial piles (default 4: all shapes)")
+    p.add_argument("--loadings", type=int, default=10, help="consecutive loadings per pile (default 10)")
+    p.add_argument("--positions", default="edge", choices=["edge", "center", "random"])
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="", help="also write the per-loading records (JSON lines) here")
+    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE")
+    a = p.parse_args(argv)
+    from .alc import load_alc_config
+    from .config import PILE_SHAPES, load_env_config
+    cfg = load_env_config(a.config, {**_overrides(a.set), "pile": {**_overrides(a.set).get("pile", {}),
+                                                                     "loadings_per_pile": max(a.loadings, 1)}})
+    t0 = time.perf_counter()
+    recs = run_alc_loadings(cfg, load_alc_config(a.alc), piles=[PILE_SHAPES[i % 4] for i in range(a.piles)],
+                            loadings=a.loadings, seed=a.seed, position_mode=a.positions)
+    if a.out:
+        with open(a.out, "w") as f:
+            for r in recs:
+                f.write(json.dumps(r) + "\n")
+    out = {"bench": "alc", "config": a.config, "alc": a.alc, "positions": a.positions, **summarize(recs),
+           "wall_s": round(time.perf_counter() - t0, 1)}
+    print(json.dumps(out), flush=True)
+    return 0
