@@ -23,7 +23,7 @@ net:
   conv_kernels: [8, 4]
   conv_strides: [4, 2]
   image_fc: [256]
-  vector_fc: [256, 256]
+  vector_fc: [256]
   trunk_fc: [256, 256]
   activation: relu
   normalize_vector: true

@@ -25,6 +25,6 @@ net:
   conv_strides: [4, 2]
   image_fc: [256, 256, 256, 256]
   vector_fc: [256, 256, 256, 256]
-  trunk_fc: []
+  trunk_fc: [256]            # one layer after the join (not in the paper, see hrl/networks.py)
   activation: relu
   normalize_vector: false

@@ -11,4 +11,4 @@ log_every: 200
 ma:
   preset: fast
   sac: {gamma: 0.99, batch_size: 128, learning_starts: 1000, updates_per_step: 2, policy_frequency: 2}
-  net: {vector_fc: [128, 128], trunk_fc: [], normalize_vector: false}
+  net: {vector_fc: [], trunk_fc: [128, 128], normalize_vector: false}

@@ -17,6 +17,6 @@ ma: {preset: paper}
 mpa:
   preset: paper
   sac: {buffer_size: 100000, learning_starts: 256}
-  net: {image_fc: [128, 128, 128], vector_fc: [], trunk_fc: []}
+  net: {image_fc: [128, 128, 128], vector_fc: [], trunk_fc: [128]}
 curriculum:
   - {until_loadings: 0, loadings_per_pile: 20, max_generation: 2}

@@ -40,6 +40,7 @@ class SACConfig:
     critic_dropout: float = 0.0       # DroQ: dropout in the critics
     critic_layernorm: bool = False    # DroQ: LayerNorm in the critics
     grad_clip: Optional[float] = None  # max global grad norm (None: no clipping)
+    reward_scale: float = 1.0         # rewards are multiplied by this in the update (SAC v1's knob vs alpha)
     prior_fraction: float = 0.0       # RLPD: fraction of each batch from the prior (controller) buffer
     prior_buffer_size: int = 100_000
 
@@ -55,6 +56,7 @@ class SACConfig:
         require(self.updates_per_step >= 0, "updates_per_step must be >= 0")
         require(self.policy_frequency >= 1 and self.target_frequency >= 1, "policy/target_frequency must be >= 1")
         require(0.0 <= self.critic_dropout < 1.0, f"critic_dropout must be in [0, 1), got {self.critic_dropout}")
+        require(self.reward_scale > 0, f"reward_scale must be positive, got {self.reward_scale}")
         require(0.0 <= self.prior_fraction < 1.0, f"prior_fraction must be in [0, 1), got {self.prior_fraction}")
 
 
@@ -65,16 +67,18 @@ class NetConfig:
     conv_kernels: list[int] = field(default_factory=lambda: [8, 4])
     conv_strides: list[int] = field(default_factory=lambda: [4, 2])
     image_fc: list[int] = field(default_factory=lambda: [256, 256, 256, 256])
-    # vector branch (all 1-D keys concatenated; the critic appends the action here)
+    # vector branch (all 1-D keys concatenated)
     vector_fc: list[int] = field(default_factory=lambda: [256, 256, 256, 256])
-    # layers after the two branches are joined (may be empty)
-    trunk_fc: list[int] = field(default_factory=list)
+    # layers after the branches (and, in a critic, the action) are joined: at least one
+    trunk_fc: list[int] = field(default_factory=lambda: [256])
     activation: str = "relu"
     normalize_vector: bool = False    # running mean/std (rsl_rl EmpiricalNormalization) of the vector branch
 
     def __post_init__(self):
         require(len(self.conv_channels) == len(self.conv_kernels) == len(self.conv_strides),
                 "conv_channels, conv_kernels and conv_strides must have the same length")
+        require(len(self.trunk_fc) >= 1, "trunk_fc needs at least one layer: a critic's action joins the "
+                "branches there, and with a linear head only its value would be additive in the action")
         for k in ("conv_channels", "conv_kernels", "conv_strides", "image_fc", "vector_fc", "trunk_fc"):
             require(all(int(v) > 0 for v in getattr(self, k)), f"{k} entries must be positive")
 

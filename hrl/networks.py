@@ -1,11 +1,14 @@
 """The networks of one SAC agent (the paper's architecture, sizes from `NetConfig`).
 
     image key(s) -> CNN (rsl_rl.modules.CNN) -> fully connected `image_fc` --\
-                                                                             +-> concat -> `trunk_fc` -> head
-    vector part (+ the action, for a critic) -> fully connected `vector_fc` -/
+    vector part -> fully connected `vector_fc` ------------------------------+-> concat -> `trunk_fc` -> head
+    (a critic: the action) -------------------------------------------------/
 
 The paper's MA: two convolutional layers, then four fully connected layers of 256, joined with the final
 layer of the scalar branch (four of 256); the MPA: the same with three layers of 128 (configs/sac_*.yaml).
+The paper names no layer after the join; at least one (`trunk_fc`) is required here, since a critic whose
+action joins only at a linear head would be additive, Q = f(image) + g(scalars, action): it could not let
+what the camera sees change which action is best.
 
 rsl_rl's `MLP` always ends in a bare output layer and has no LayerNorm or dropout, which DroQ-style critics
 need; `fc_stack` below is the ten-line replacement. The CNN is rsl_rl's.
@@ -40,7 +43,7 @@ def fc_stack(in_dim: int, dims: list[int], activation: str, layernorm: bool = Fa
 class Encoder(nn.Module):
     """Image branch(es) + vector branch, joined by concatenation, then the trunk."""
 
-    def __init__(self, codec: ObsCodec, net: NetConfig, extra_vector: int = 0,
+    def __init__(self, codec: ObsCodec, net: NetConfig, extra_join: int = 0,
                  layernorm: bool = False, dropout: float = 0.0):
         super().__init__()
         self.cnns = nn.ModuleList()
@@ -53,20 +56,22 @@ class Encoder(nn.Module):
             self.cnns.append(cnn)
             self.image_fcs.append(fc)
             joined += net.image_fc[-1] if net.image_fc else int(cnn.output_dim)
-        vec_in = codec.vector_dim + extra_vector
+        vec_in = codec.vector_dim
         self.vector_fc = fc_stack(vec_in, list(net.vector_fc), net.activation, layernorm, dropout) if vec_in else None
         if vec_in:
             joined += net.vector_fc[-1] if net.vector_fc else vec_in
         if joined == 0:
             raise ValueError("the observation has neither image nor vector parts")
+        joined += extra_join
         self.trunk = fc_stack(joined, list(net.trunk_fc), net.activation, layernorm, dropout)
         self.out_dim = net.trunk_fc[-1] if net.trunk_fc else joined
 
     def forward(self, obs: dict, extra: torch.Tensor | None = None) -> torch.Tensor:
         parts = [fc(cnn(img)) for cnn, fc, img in zip(self.cnns, self.image_fcs, obs["images"])]
         if self.vector_fc is not None:
-            vec = [v for v in (obs.get("vec"), extra) if v is not None]
-            parts.append(self.vector_fc(torch.cat(vec, dim=-1)))
+            parts.append(self.vector_fc(obs["vec"]))
+        if extra is not None:
+            parts.append(extra)
         return self.trunk(torch.cat(parts, dim=-1))
 
 
@@ -104,7 +109,7 @@ class Actor(nn.Module):
 class QNetwork(nn.Module):
     def __init__(self, codec: ObsCodec, net: NetConfig, act_dim: int, layernorm: bool, dropout: float):
         super().__init__()
-        self.encoder = Encoder(codec, net, extra_vector=act_dim, layernorm=layernorm, dropout=dropout)
+        self.encoder = Encoder(codec, net, extra_join=act_dim, layernorm=layernorm, dropout=dropout)
         self.head = nn.Linear(self.encoder.out_dim, 1)
 
     def forward(self, obs: dict, action: torch.Tensor) -> torch.Tensor:

@@ -107,7 +107,7 @@ class SAC:
         b = self.sample_batch() if batch is None else batch
         obs, next_obs = self._inputs(b["obs"]), self._inputs(b["next_obs"])
         actions = torch.as_tensor(b["actions"], device=self.device)
-        rewards = torch.as_tensor(b["rewards"], device=self.device)
+        rewards = torch.as_tensor(b["rewards"], device=self.device) * s.reward_scale
         terminated = torch.as_tensor(b["terminated"], device=self.device)
         alpha = self.log_alpha.exp().detach()
 

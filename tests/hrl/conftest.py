@@ -9,7 +9,7 @@ TINY_MA = {"preset": "fast",
            "net": {"image_fc": [32], "vector_fc": [32], "trunk_fc": [32]}}
 TINY_MPA = {"preset": "fast",
             "sac": {"batch_size": 4, "learning_starts": 4, "buffer_size": 200, "updates_per_step": 2},
-            "net": {"image_fc": [16], "vector_fc": [], "trunk_fc": []}}
+            "net": {"image_fc": [16], "vector_fc": [], "trunk_fc": [16]}}
 TOY_ENV = {"id": "hrl.testing:make_toy_env", "kwargs": {"max_steps": 30}}
 
 

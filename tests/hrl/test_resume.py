@@ -18,7 +18,7 @@ def _pendulum(out, total):
         "checkpoint_every": 200, "progress": False,
         "ma": {"preset": "fast", "sac": {"batch_size": 32, "learning_starts": 100, "updates_per_step": 2,
                                           "policy_frequency": 2},
-               "net": {"vector_fc": [32, 32], "trunk_fc": [], "normalize_vector": True}}})
+               "net": {"vector_fc": [], "trunk_fc": [32, 32], "normalize_vector": True}}})
 
 
 def _assert_tree_equal(a, b, path="state"):

@@ -67,7 +67,7 @@ def test_sac_update_moves_q_towards_reward_and_targets_lag():
     torch.manual_seed(0)
     cfg = AgentConfig(sac=SACConfig(gamma=0.0, batch_size=16, buffer_size=64, learning_starts=1, actor_lr=1e-3,
                                     critic_lr=3e-3, alpha_lr=1e-3, tau=0.1),
-                      net=NetConfig(vector_fc=[16], image_fc=[], trunk_fc=[]))
+                      net=NetConfig(vector_fc=[16], image_fc=[], trunk_fc=[16]))
     sp = spaces.Box(-1, 1, (3,), np.float32)
     agent = SAC(sp, spaces.Box(-1, 1, (2,), np.float32), cfg)
     c = agent.encode(np.zeros(3, np.float32))
@@ -89,3 +89,29 @@ def test_preset_layering_defaults_preset_file_overrides():
     cfg = load_train_config("train_pendulum", {"ma": {"preset": "paper", "sac": {"batch_size": 64}}})
     assert cfg.ma.sac.actor_lr == 1e-5 and not cfg.ma.sac.critic_layernorm   # the override's preset
     assert cfg.ma.sac.gamma == 0.99 and cfg.ma.sac.batch_size == 64           # file, then override
+
+
+def test_sac_learns_an_image_conditioned_bandit():
+    """The image must change which action is best (best a = -0.6 on a dark image, +0.6 on a bright one).
+    This fails for a critic that is additive in image and action (the action joining at a linear head)."""
+    from hrl.config import AgentConfig, SACConfig, NetConfig
+    sp = spaces.Box(0, 255, (12, 16), np.uint8)
+    cfg = AgentConfig(sac=SACConfig(gamma=0.0, batch_size=32, buffer_size=1000, learning_starts=32, actor_lr=3e-3,
+                                    critic_lr=3e-3, alpha_lr=3e-3, init_alpha=0.05),
+                      net=NetConfig(conv_channels=[8, 8], conv_kernels=[3, 3], conv_strides=[2, 2], image_fc=[32],
+                                    vector_fc=[], trunk_fc=[32]))
+    agent = SAC(sp, spaces.Box(-1, 1, (1,), np.float32), cfg, seed=0)
+    rng = np.random.default_rng(0)
+    imgs, best = [np.zeros((12, 16), np.uint8), np.full((12, 16), 200, np.uint8)], [-0.6, 0.6]
+    for _ in range(300):
+        k = int(rng.integers(2))
+        c = agent.encode(imgs[k])
+        a = agent.act(c) if agent.ready() else agent.random_action()
+        agent.buffer.add(c, a, 1.0 - abs(float(a[0]) - best[k]), c, True)
+        if agent.ready():
+            for _ in range(2):
+                agent.update()
+    greedy = [float(agent.act(agent.encode(im), deterministic=True)[0]) for im in imgs]
+    assert abs(greedy[0] - best[0]) < 0.2 and abs(greedy[1] - best[1]) < 0.2, greedy
+    with pytest.raises(ValueError, match="trunk_fc needs at least one layer"):
+        NetConfig(trunk_fc=[])
