@@ -275,6 +275,21 @@ class MPMSolver:
         self.err_first[env] = 2 ** 30
         self._rebuild_static()
 
+    def reset(self) -> None:
+        """Empty every environment and reset all solver-global state (grids, substep
+        counter, time, CFL history): the same calls after reset() give the same results.
+        (Environments share the CFL substep, so a run of one env is reproducible given the
+        whole batch's inputs.)"""
+        for f in (self.gm, self.gp, self.gv, self.sm, self.sf, self.gwake, self.v_slice, self.f_slice,
+                  self.t_slice, self.imp_f, self.imp_t, self.n_part, self.err_nan, self.err_esc, self.state,
+                  self.calm, self.x, self.v, self.C, self.sig, self.tool_on):
+            f.fill(0)
+        self.J.fill(1.0)
+        self.err_first.fill(2 ** 30)
+        self._substep_count = 0
+        self.time = 0.0
+        self.removed_mass[:] = 0.0
+
     def _set_env_rows(self, env, x, v, C, sig, J, state):
         for fld, a in ((self.x, x), (self.v, v), (self.C, C), (self.sig, sig), (self.J, J), (self.state, state)):
             full = fld.to_numpy()
@@ -283,6 +298,9 @@ class MPMSolver:
         cm = self.calm.to_numpy()
         cm[env] = 0
         self.calm.from_numpy(cm)
+        vs = self.v_slice.to_numpy()
+        vs[env] = 0
+        self.v_slice.from_numpy(vs)
 
     def inside_domain(self, x: np.ndarray) -> np.ndarray:
         """Boolean mask: points inside the soil domain (the drift volume with x >= x_min)."""
@@ -637,18 +655,12 @@ class MPMSolver:
                 if m > meps:
                     v = (self.gp[e, i, j, k] + dt * self.sf[e, i, j, k]) / m
                     v[2] -= dt * self.gravity
-                    if ma == 0.0:
-                        # static-only node (checked on wake-check substeps): its sleepers
-                        # wake if it is out of balance; it does not move itself
-                        if v.norm() > self.a_wake * dt:
-                            wake = 1
-                        v = ti.Vector([0.0, 0.0, 0.0])
-                    else:
+                    if True:
                         if damping > 0:
                             v *= ti.max(0.0, 1.0 - damping * dt)
                         I = ti.Vector([i, j, k])
                         xn = self._node_pos(I)
-                        if tool:
+                        if tool and ma > 0.0:
                             if self._in_box(xn, lo, hi):
                                 sd, n = self._tool_sd(e, xn)
                                 if sd < self.tool_margin:
@@ -677,9 +689,16 @@ class MPMSolver:
                             if rr >= self.roof_R:
                                 v = self._wall_bc(v, -ti.Vector([0.0, ry, rz]) / rr, self.mu_wall)
                         vn = v.norm()
-                        vmax = ti.max(vmax, vn)
-                        if vn > self.v_wake:
-                            wake = 1
+                        if ma == 0.0:
+                            # static-only node (visited on wake-check substeps): its sleepers
+                            # wake if it is out of balance; it does not move itself
+                            if vn > self.a_wake * dt:
+                                wake = 1
+                            v = ti.Vector([0.0, 0.0, 0.0])
+                        else:
+                            vmax = ti.max(vmax, vn)
+                            if vn > self.v_wake:
+                                wake = 1
                 self.gv[e, i, j, k] = v
                 self.gwake[e, i, j, k] = wake
                 self.gm[e, i, j, k] = 0.0
@@ -721,9 +740,13 @@ class MPMSolver:
         repeated eigenvalues, where taichi's analytic sym_eig loses orthogonality in f32).
         Returns (eigenvalues, eigenvectors as columns)."""
         V = ti.Matrix.identity(ti.f32, 3)
-        for _sweep in range(5):
-            for pq in ti.static([(0, 1), (0, 2), (1, 2)]):
-                p, q = pq
+        for _sweep in range(8):
+            off = A[0, 1] * A[0, 1] + A[0, 2] * A[0, 2] + A[1, 2] * A[1, 2]
+            dia = A[0, 0] * A[0, 0] + A[1, 1] * A[1, 1] + A[2, 2] * A[2, 2]
+            if off <= 1e-14 * dia + 1e-30:
+                break
+            for pqr in ti.static([(0, 1, 2), (0, 2, 1), (1, 2, 0)]):
+                p, q, r = pqr
                 apq = A[p, q]
                 if ti.abs(apq) > 1e-30:
                     th = (A[q, q] - A[p, p]) / (2.0 * apq)
@@ -732,14 +755,40 @@ class MPMSolver:
                         t = -t
                     c = 1.0 / ti.sqrt(t * t + 1.0)
                     sn = t * c
-                    Jm = ti.Matrix.identity(ti.f32, 3)
-                    Jm[p, p] = c
-                    Jm[q, q] = c
-                    Jm[p, q] = sn
-                    Jm[q, p] = -sn
-                    A = Jm.transpose() @ A @ Jm
-                    V = V @ Jm
+                    arp = c * A[r, p] - sn * A[r, q]
+                    arq = sn * A[r, p] + c * A[r, q]
+                    A[p, p] = A[p, p] - t * apq
+                    A[q, q] = A[q, q] + t * apq
+                    A[p, q] = 0.0
+                    A[q, p] = 0.0
+                    A[r, p] = arp
+                    A[p, r] = arp
+                    A[r, q] = arq
+                    A[q, r] = arq
+                    for k in ti.static(range(3)):
+                        vkp = V[k, p]
+                        vkq = V[k, q]
+                        V[k, p] = c * vkp - sn * vkq
+                        V[k, q] = sn * vkp + c * vkq
         return ti.Vector([A[0, 0], A[1, 1], A[2, 2]]), V
+
+    @ti.func
+    def _eigvals(self, A):
+        """Eigenvalues of a symmetric 3x3 matrix, descending (trigonometric closed form; used
+        for the yield test only; accurate to f32 round-off of the stress)."""
+        q = A.trace() / 3.0
+        p1 = A[0, 1] * A[0, 1] + A[0, 2] * A[0, 2] + A[1, 2] * A[1, 2]
+        p2 = (A[0, 0] - q) ** 2 + (A[1, 1] - q) ** 2 + (A[2, 2] - q) ** 2 + 2.0 * p1
+        out = ti.Vector([q, q, q])
+        if p2 > 1e-20 * (q * q) + 1e-30:
+            pp = ti.sqrt(p2 / 6.0)
+            B = (A - q * ti.Matrix.identity(ti.f32, 3)) / pp
+            r = ti.min(1.0, ti.max(-1.0, 0.5 * B.determinant()))
+            phi = ti.acos(r) / 3.0
+            e1 = q + 2.0 * pp * ti.cos(phi)
+            e3 = q + 2.0 * pp * ti.cos(phi + 2.0943951023931953)
+            out = ti.Vector([e1, 3.0 * q - e1 - e3, e3])
+        return out
 
     @ti.func
     def _sort3(self, w, Q):
@@ -802,27 +851,28 @@ class MPMSolver:
         return out
 
     @ti.func
-    def _dp_return(self, s, lam, G, sinphi, sinpsi, coh):
-        """Drucker–Prager cone through the Mohr–Coulomb compression meridian (tension +)."""
+    def _dp_return_tensor(self, sg, lam, G, sinphi, sinpsi, coh):
+        """Drucker–Prager cone through the Mohr–Coulomb compression meridian (tension +),
+        non-associated (cone angle from psi), radial return on the full tensor."""
         K = lam + 2.0 * G / 3.0
         al = 2.0 * sinphi / (ti.sqrt(3.0) * (3.0 - sinphi))
         alp = 2.0 * sinpsi / (ti.sqrt(3.0) * (3.0 - sinpsi))
         cosphi = ti.sqrt(1.0 - sinphi * sinphi)
         kc = 6.0 * coh * cosphi / (ti.sqrt(3.0) * (3.0 - sinphi))
-        I1 = s.sum()
-        dev = s - I1 / 3.0
-        sj = ti.sqrt(0.5 * dev.dot(dev))
+        I3 = ti.Matrix.identity(ti.f32, 3)
+        I1 = sg.trace()
+        dev = sg - I1 / 3.0 * I3
+        sj = ti.sqrt(0.5 * (dev * dev).sum())
         f = sj + al * I1 - kc
-        out = s
+        out = sg
         if f > 0:
             dl = f / (G + 9.0 * K * al * alp)
             sj_new = sj - G * dl
             I1_new = I1 - 9.0 * K * alp * dl
             if sj_new <= 0 or sj < 1e-12:
-                p = kc / (3.0 * al)
-                out = ti.Vector([p, p, p])
+                out = kc / (3.0 * al) * I3
             else:
-                out = dev * (sj_new / sj) + I1_new / 3.0
+                out = dev * (sj_new / sj) + I1_new / 3.0 * I3
         return out
 
     @ti.func
@@ -889,28 +939,28 @@ class MPMSolver:
                     if self._edge_dist(e, xp) < self.edge_band:
                         coh *= self.pen_scale[e]
                 sinphi = self.sinphi[e]
-                # cheap elastic test: the Drucker-Prager cone inscribed in Mohr-Coulomb
-                tanphi = sinphi / ti.sqrt(1.0 - sinphi * sinphi)
-                den = ti.sqrt(9.0 + 12.0 * tanphi * tanphi)
-                I1 = sg.trace()
-                dev = sg - I1 / 3.0 * ti.Matrix.identity(ti.f32, 3)
-                sj = ti.sqrt(0.5 * (dev * dev).sum())
                 tc = self.tcut[e]
-                inside = sj + tanphi / den * I1 - 3.0 * coh / den < 0.0
-                if tc >= 0:
-                    # any principal stress above the cut-off needs the full return
-                    if I1 / 3.0 + 2.0 * sj / ti.sqrt(3.0) > tc:
-                        inside = False
-                if not inside:
-                    wv, Q = self._sym_eig(sg)
-                    wv, Q = self._sort3(wv, Q)
-                    if self.model[e] == MODEL_MC:
+                if self.model[e] == MODEL_MC:
+                    # exact yield test on closed-form principal stresses; only plastic
+                    # particles pay for the eigenvectors (Jacobi) and the return
+                    ev = self._eigvals(sg)
+                    kk = (1.0 + sinphi) / (1.0 - sinphi)
+                    fy = kk * ev[0] - ev[2] - 2.0 * coh * ti.sqrt(kk)
+                    if fy > 1e-6 * (ti.abs(ev[0]) + ti.abs(ev[2]) + coh) or (tc >= 0 and ev[0] > tc):
+                        wv, Q = self._sym_eig(sg)
+                        wv, Q = self._sort3(wv, Q)
                         wv = self._mc_return(wv, lam, G, sinphi, self.sinpsi[e], coh)
-                    else:
-                        wv = self._dp_return(wv, lam, G, sinphi, self.sinpsi[e], coh)
+                        if tc >= 0:
+                            wv = ti.min(wv, tc)
+                        sg = Q @ ti.Matrix([[wv[0], 0.0, 0.0], [0.0, wv[1], 0.0], [0.0, 0.0, wv[2]]]) @ Q.transpose()
+                else:
+                    sg = self._dp_return_tensor(sg, lam, G, sinphi, self.sinpsi[e], coh)
                     if tc >= 0:
-                        wv = ti.min(wv, tc)
-                    sg = Q @ ti.Matrix([[wv[0], 0.0, 0.0], [0.0, wv[1], 0.0], [0.0, 0.0, wv[2]]]) @ Q.transpose()
+                        ev = self._eigvals(sg)
+                        if ev[0] > tc:
+                            wv, Q = self._sym_eig(sg)
+                            wv = ti.min(wv, tc)
+                            sg = Q @ ti.Matrix([[wv[0], 0.0, 0.0], [0.0, wv[1], 0.0], [0.0, 0.0, wv[2]]]) @ Q.transpose()
                 self.sig[e, p] = sg
                 self.J[e, p] *= (ti.Matrix.identity(ti.f32, 3) + dt * nC).determinant()
                 xn = xp + dt * nv
@@ -1008,6 +1058,12 @@ class MPMSolver:
             if self.state[e, p] == ASLEEP or self.state[e, p] == WANT_SLEEP:
                 self.state[e, p] = ACTIVE
                 self.calm[e, p] = 0.0
+
+    def set_sleeping(self, enabled: bool) -> None:
+        """Switch sleeping particles on or off at run time (off wakes everyone)."""
+        if not enabled:
+            self.wake_all()
+        self.sleep_on = bool(enabled)
 
     def wake_all(self, env: int | None = None) -> None:
         """Wake every sleeping particle (of env, or all)."""

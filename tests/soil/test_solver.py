@@ -1,0 +1,241 @@
+"""soil_mpm solver checks (issue 2, section 4): mass conservation, rest, tool weight,
+clear errors, determinism, measurements, pile save/load. Small domain (dx = 0.2 m)."""
+import math
+
+import numpy as np
+import pytest
+
+from soil_mpm.measure import heightmap, inside_hull, pile_edge
+from soil_mpm.solver import SoilSimulationError
+from soil_mpm.tools import make_bucket, make_plate, hull_world
+
+
+G = 9.81
+
+
+def test_mass_conservation_and_grid_transfer(fresh, block):
+    """Particles keep their count and mass exactly through a violent collapse, and the grid
+    carries exactly the particles' mass (active particles plus the sleepers' static grid)."""
+    s = fresh
+    x = block(s, (2.6, -0.8, 0.0), (3.6, 0.8, 1.4), np.random.default_rng(1))
+    s.set_material(0, cohesion=0.0, friction_angle_deg=30.0)
+    s.set_particles(0, x)
+    m0, n0 = s.total_mass(0), s.particle_count(0)
+    for _ in range(10):
+        s.step(0.05)
+    assert s.particle_count(0) == n0
+    assert s.total_mass(0) == m0
+    assert math.isclose(float(s.export(0)["mass"].sum()), m0, rel_tol=1e-12)
+    # grid mass after a particle-to-grid transfer equals the particle mass (f32 sums)
+    s.sleep_all(0)  # half asleep, half awake: both grids must add up
+    st = s.state.to_numpy()
+    st[0, : n0 // 2] = 0
+    s.state.from_numpy(st)
+    s._rebuild_static()
+    s.k_p2g(1e-3)
+    grid_m = float(s.gm.to_numpy()[0].sum(dtype=np.float64) + s.sm.to_numpy()[0].sum(dtype=np.float64))
+    assert grid_m == pytest.approx(m0, rel=1e-5)
+    s.gm.fill(0)
+    s.gp.fill(0)
+
+
+def _heap(s, block, rng):
+    # a low heap whose flanks (about 21 deg) are below the friction angle (30 deg)
+    x = block(s, (1.0, -1.4, 0.0), (4.0, 1.4, 0.6), rng)
+    top = 0.6 - 0.6 * np.abs(x[:, 0] - 2.6) / 1.6
+    return x[x[:, 2] < top]
+
+
+def test_settled_cohesionless_pile_is_at_rest(fresh, block):
+    """Cohesionless heap, sleeping OFF (pure physics): after settling, over 3 s undamped the
+    kinetic energy stays near zero and the surface creeps less than 1 cm."""
+    s = fresh
+    s.set_sleeping(False)
+    s.set_material(0, cohesion=0.0, friction_angle_deg=30.0)
+    x = _heap(s, block, np.random.default_rng(2))
+    s.set_particles(0, x)
+    for _ in range(30):
+        s.step(0.05, damping=4.0)
+    for _ in range(6):
+        s.step(0.05)
+    h0, _, _ = s.heightmap(0, (1.0, 4.0), (-1.4, 1.4), 0.2)
+    ke_per_kg = []
+    for _ in range(20):
+        s.step(0.15)
+        ke_per_kg.append(s.kinetic_energy(0) / s.total_mass(0))
+    h1, _, _ = s.heightmap(0, (1.0, 4.0), (-1.4, 1.4), 0.2)
+    v_rms = math.sqrt(2 * max(ke_per_kg))
+    creep = np.abs(h1 - h0)[(h0 > 0.1) | (h1 > 0.1)].max()
+    print(f"rest: max rms speed {v_rms * 1000:.2f} mm/s, max surface change {creep * 1000:.1f} mm over 3 s")
+    assert v_rms < 0.01, f"rms speed {v_rms:.4f} m/s after settling"
+    assert creep < 0.01, f"surface moved {creep:.4f} m over 3 s"
+
+
+def test_tool_resting_under_a_bed_carries_its_weight(fresh, block):
+    """A horizontal plate (the tool, held still) under a cohesive bed: the reaction on the
+    tool equals the bed's weight within 3 %, horizontal force and torque about the bed's
+    centre near zero. Sleeping ON (the sleepers' static grid must transmit the load)."""
+    s = fresh
+    plate = make_plate((0.0, 0.0, 0.0), (1.1, 1.3, 0.05))
+    s.set_tool_geometry(plate)
+    s.set_tool_state([2.2, 0.0, 0.5], [0, 0, 0, 1], [0, 0, 0], [0, 0, 0], env=0)
+    s.set_material(0, cohesion=20e3, friction_angle_deg=40.0)
+    x = block(s, (1.5, -0.8, 0.62), (2.9, 0.8, 1.02))
+    s.set_particles(0, x)
+    W = s.total_mass(0) * G
+    for _ in range(16):
+        r = s.step(0.05, damping=4.0)
+    fz, fx, ty = [], [], []
+    for _ in range(12):
+        r = s.step(0.05)
+        fz.append(r.force[0, 2])
+        fx.append(np.abs(r.force[0, :2]).max())
+        ty.append(r.torque[0])
+    fz, tq = float(np.mean(fz)), np.mean(ty, axis=0)
+    print(f"tool weight: Fz = {fz:.0f} N, bed weight {W:.0f} N, ratio {-fz / W:.4f}; torque {tq.round(0)}")
+    assert -fz == pytest.approx(W, rel=0.03)
+    assert max(fx) < 0.02 * W
+    # bed centred at x = 2.2 over the tool origin: torque about the tool origin is small
+    assert np.abs(tq[:2]).max() < 0.05 * W * 0.7
+
+
+def test_bucket_pushed_into_bed_meets_resistance_and_wakes_soil(fresh, block):
+    s = fresh
+    s.set_material(0, cohesion=0.0, friction_angle_deg=35.0)
+    x = block(s, (2.0, -1.4, 0.0), (4.0, 1.4, 0.6))
+    s.set_particles(0, x)
+    for _ in range(10):
+        s.step(0.05, damping=4.0)
+    s.sleep_all(0)
+    assert s.active_count(0) == 0
+    b = make_bucket(width=1.2, depth=0.8, height=0.6, thickness=0.05)
+    s.set_tool_geometry(b)
+    s.set_tool_state([1.2, 0.0, 0.06], [0, 0, 0, 1], [1.6, 0, 0], env=0)
+    fx = []
+    for _ in range(40):
+        fx.append(s.step(0.02).force[0, 0])
+    assert s.active_count(0) > 0
+    assert np.mean(fx[-10:]) < -1000.0, "soil pushes back on the bucket (-x)"
+    pos, q = s.tool_pose(0)
+    assert pos[0] == pytest.approx(1.2 + 1.6 * 0.8, abs=1e-3)
+    m_in = s.mass_in_hull(0, hull_world(b, pos, q))
+    assert m_in > 50.0
+    assert s.total_mass(0) == len(x) * s.particle_mass(0)
+
+
+def test_nan_raises_clear_error_naming_env(fresh, block):
+    s = fresh
+    x = block(s, (2.5, -0.5, 0.0), (3.1, 0.5, 0.4))
+    s.set_particles(0, x)
+    s.set_particles(1, x)
+    v = np.zeros_like(x)
+    s.set_particles(1, x, v)
+    vv = s.v.to_numpy()
+    vv[1, 7] = [np.nan, 0, 0]
+    s.v.from_numpy(vv)
+    with pytest.raises(SoilSimulationError) as ei:
+        s.step(0.02)
+    msg = str(ei.value)
+    assert ei.value.env == 1 and ei.value.kind == "nan"
+    assert "environment 1" in msg and "NaN" in msg and "environment 0" not in msg
+
+
+def test_escape_raises_clear_error_naming_env(fresh, block):
+    s = fresh
+    x = block(s, (2.5, -0.5, 0.0), (3.1, 0.5, 0.4))
+    s.set_particles(0, x)
+    v = np.zeros_like(x)
+    v[3] = [-200.0, 0.0, 0.0]  # thrown out of the open end of the domain (x < x_min)
+    s.set_particles(0, x, v)
+    s.set_particles(1, x)
+    with pytest.raises(SoilSimulationError) as ei:
+        for _ in range(5):
+            s.step(0.02)
+    assert ei.value.env == 0 and ei.value.kind == "escape"
+    assert "environment 0" in str(ei.value) and "left the soil domain" in str(ei.value)
+    assert s.particle_count(0) == len(x), "no particle is dropped"
+
+
+def test_bad_input_is_rejected(fresh):
+    s = fresh
+    with pytest.raises(ValueError, match="outside the soil domain"):
+        s.set_particles(0, np.array([[2.0, 0.0, -0.5]]))
+    with pytest.raises(ValueError, match="NaN"):
+        s.set_particles(0, np.array([[2.0, np.nan, 0.5]]))
+    with pytest.raises(ValueError, match="duration"):
+        s.step(-1.0)
+    with pytest.raises(IndexError):
+        s.export(5)
+    with pytest.raises(ValueError, match="friction_angle_deg"):
+        s.set_material(0, friction_angle_deg=95.0)
+    from lhd_common.config import ConfigError
+    from soil_mpm.config import load_soil_config
+    with pytest.raises(ConfigError, match="youngs_modulus"):
+        load_soil_config(overrides={"material": {"youngs_modulus": -1.0}})
+    with pytest.raises(ConfigError, match="preset"):
+        load_soil_config(preset="nope")
+
+
+def test_same_setup_same_result(fresh, block):
+    s = fresh
+    rng = np.random.default_rng(5)
+    x = block(s, (2.4, -0.8, 0.0), (3.6, 0.8, 1.2), rng)
+    s.set_material(0, cohesion=0.0, friction_angle_deg=30.0)
+    s.set_material(1, cohesion=0.0, friction_angle_deg=30.0)
+    outs = []
+    for _ in range(2):
+        s.reset()
+        s.set_particles(0, x)
+        s.set_particles(1, x)
+        for _ in range(5):
+            s.step(0.04)
+        outs.append(s.export(0)["x"])
+        assert np.array_equal(s.export(1)["x"], outs[-1]), "two envs with the same input differ"
+    assert np.array_equal(outs[0], outs[1])
+
+
+def test_measurements_on_a_known_particle_set():
+    rng = np.random.default_rng(0)
+    x = rng.uniform([0, -1, 0], [2, 1, 1], size=(20000, 3))
+    box = np.array([[a, b, c] for a in (0.5, 1.5) for b in (-0.5, 0.5) for c in (0.0, 0.5)])
+    m = inside_hull(x, box)
+    expect = (x[:, 0] >= 0.5) & (x[:, 0] <= 1.5) & (np.abs(x[:, 1]) <= 0.5) & (x[:, 2] <= 0.5)
+    assert np.array_equal(m, expect)
+    # a tetrahedron: volume fraction 1/6 of its bounding unit cube
+    u = rng.uniform(0, 1, size=(60000, 3))
+    tet = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]])
+    assert inside_hull(u, tet).mean() == pytest.approx(1 / 6, abs=0.01)
+    with pytest.raises(ValueError, match="degenerate"):
+        inside_hull(u, np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0.0]]))
+    # heightmap and edge of a ramp z <= (x - 1) for x in [1, 2]
+    pts = rng.uniform([1, -1, 0], [2, 1, 1], size=(400000, 3))
+    pts = pts[pts[:, 2] <= pts[:, 0] - 1.0]
+    h, xc, yc = heightmap(pts, (0, 2), (-1, 1), 0.1)
+    assert np.all(h[xc < 1.0] == 0.0)
+    assert np.allclose(h[xc > 1.0], xc[xc > 1.0, None] + 0.05 - 1.0, atol=0.03)
+    yb, xe = pile_edge(pts, (0, 2), (-1, 1), 0.1, threshold=0.3)
+    assert np.allclose(xe, 1.3, atol=0.1)
+
+
+def test_pile_generate_save_load_roundtrip(fresh, tmp_path):
+    from soil_mpm import piles
+    s = fresh
+    for shape in piles.SHAPES:
+        p = piles.generate_pile(s, shape, seed=3)
+        assert abs(len(p["x"]) * s.p_vol * p["density"] - s.cfg.pile.mass) < 0.02 * s.cfg.pile.mass
+    p = piles.generate_pile(s, "left_skewed", seed=3)
+    left, right = p["x"][:, 1] > 0.5, p["x"][:, 1] < -0.5
+    assert left.sum() > 1.2 * right.sum(), "left-skewed pile holds more material on the left (y > 0)"
+    s.set_material(0, density=2800.0)
+    s.set_particles(0, p["x"], stress=p["stress"])
+    s.step(0.05)
+    path = piles.save_pile(s, 0, tmp_path / "p.npz", "left_skewed", generation=2, seed=3)
+    before = piles.pile_state(s, 0)
+    meta = piles.load_pile(s, 1, path)
+    after = piles.pile_state(s, 1)
+    assert meta["shape"] == "left_skewed" and meta["generation"] == 2 and meta["density"] == pytest.approx(2800.0)
+    for k in before:
+        assert np.array_equal(before[k].astype(np.float32), after[k].astype(np.float32)), k
+    assert s.total_mass(1) == pytest.approx(s.total_mass(0))
+    piles.load_pile(s, 1, path, density=2600.0)
+    assert np.allclose(piles.pile_state(s, 1)["stress"], before["stress"] * 2600 / 2800, rtol=1e-5, atol=1e-3)
