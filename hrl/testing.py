@@ -6,8 +6,8 @@ dynamics, so the options trainer and `lhd eval` can run end to end in seconds:
 * the pile is a 1-D height profile across the drift (bins in y), persistent across loadings; digging at y
   removes material around y; `reset_pile(pile_shape, max_generation, density, seed)` replaces it, and after
   10 loadings from a pile its profile joins the pool as generation g+1 (the paper's rule);
-* one toy step stands for 0.5 s of loading; the "vehicle" has a lateral position, a penetration depth and a bucket fill fraction; actions are
-  [throttle, lift, tilt, steer] in [-1, 1]; holding tilt > 0.5 for 3 steps once something is loaded is the
+* one toy step stands for 0.5 s of loading; the "vehicle" has a lateral position, a penetration depth
+  and a bucket fill fraction; actions are [throttle, lift, tilt, steer] in [-1, 1]; holding tilt > 0.5 for 3 steps once something is loaded is the
   end state (terminated); no end state within `max_steps` is a failed loading (truncated);
 * observations are a Dict: "depth" (1, 24, 32) uint8 image, "lidar" (5,), "scalars" (8,);
   `position_observation()` is a (24, 32) uint8 image of the pile profile;
