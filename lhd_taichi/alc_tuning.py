@@ -1,7 +1,8 @@
 """`lhd tune-alc`: tune the admittance controller in simulation on the paper's metrics.
 
-Random search (seeded, so reproducible) over the ALC's main knobs around a base config:
-each candidate runs `--loadings` consecutive loadings on each of `--piles` initial piles
+Local random search (seeded, so reproducible): candidate 0 is the base config; every further
+candidate perturbs the best one so far (log-normal, sigma `--sigma`, each knob of SPACE kept in
+its bounds) — a (1+1) evolution strategy. Each candidate runs `--loadings` consecutive loadings on each of `--piles` initial piles
 (the same piles and seeds for every candidate) and is scored by
 
     score = mean productivity [t/s]  (a failed loading counts with its mass, which is what a
@@ -30,17 +31,17 @@ SPACE = (
     ("curl_bias", 0.05, 0.4, False),
     ("dig_throttle", 0.4, 1.0, False),
     ("exit_lift", 0.35, 0.8, False),
-    ("approach_lift", 0.0, 0.1, False),
+    ("approach_lift", 0.005, 0.1, False),
+    ("slip_throttle_factor", 0.1, 0.6, False),
 )
 
 
-def sample(rng: np.random.Generator, base: dict, scale: float = 1.0) -> dict:
+def sample(rng: np.random.Generator, base: dict, sigma: float = 0.3) -> dict:
+    """Perturb every knob of SPACE multiplicatively (log-normal), clipped to its bounds."""
     out = dict(base)
-    for name, lo, hi, log in SPACE:
-        if log:
-            out[name] = float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
-        else:
-            out[name] = float(rng.uniform(lo, hi))
+    for name, lo, hi, _log in SPACE:
+        v = max(float(base[name]), 1e-3 * hi)
+        out[name] = float(np.clip(v * np.exp(sigma * rng.standard_normal()), lo, hi))
     return out
 
 
@@ -58,6 +59,7 @@ def main(argv: list[str]) -> int:
     p.add_argument("--loadings", type=int, default=2, help="consecutive loadings per pile")
     p.add_argument("--failure-penalty", type=float, default=0.5, help="t/s per unit failure rate")
     p.add_argument("--energy-weight", type=float, default=0.0, help="t/s per MJ")
+    p.add_argument("--sigma", type=float, default=0.3, help="log-normal perturbation of the best candidate")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="configs/alc_tuned.yaml")
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="env config overrides")
@@ -78,13 +80,16 @@ def main(argv: list[str]) -> int:
     piles = [PILE_SHAPES[i % 4] for i in range(a.piles)]
     results = []
     t0 = time.perf_counter()
+    best_params, best_score = base, -np.inf
     for c in range(a.candidates):
-        params = base if c == 0 else sample(rng, base)
+        params = base if c == 0 else sample(rng, best_params, a.sigma)
         acfg = load_config(ALCConfig, params)
         recs = run_alc_loadings(cfg, acfg, piles=piles, loadings=a.loadings, seed=a.seed, env=env, progress=False)
         s = summarize(recs)
         sc = score(s, a.failure_penalty, a.energy_weight)
         results.append((sc, params, s))
+        if sc > best_score:
+            best_score, best_params = sc, params
         print(json.dumps({"candidate": c, "score": round(sc, 4), **{k: s[k] for k in
               ("mass_t", "productivity_t_per_s", "energy_MJ", "failure_rate")}}), file=sys.stderr, flush=True)
     env.close()

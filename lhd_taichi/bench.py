@@ -26,46 +26,41 @@ def _log(*a):
 
 
 def _cpu_info() -> dict:
-    try:
-        import psutil
-        return {"cpus": os.cpu_count(), "load_avg_1m": round(os.getloadavg()[0], 2),
-                "cpu_percent_other": None if psutil is None else None}
-    except Exception:
-        return {"cpus": os.cpu_count()}
+    return {"cpus": os.cpu_count(), "load_avg_1m_start": round(os.getloadavg()[0], 2)}
 
 
-def _run_env(env_or_venv, steps: int, batched: bool, seed: int) -> tuple[float, int]:
+def _run_env(env_or_venv, warmup: int, steps: int, batched: bool, seed: int) -> tuple[float, int]:
+    """Reset, drive `warmup` untimed control steps under the ALC (to the pile), then time `steps`
+    more (the dig), resetting any loading that ends. Returns (wall seconds, env steps timed)."""
     from .alc import ALC
+    envs = env_or_venv.envs if batched else [env_or_venv]
     if batched:
-        venv = env_or_venv
-        obs, _ = venv.reset(seed=seed, options={"target_y": 0.0})
-        alcs = [ALC().bind(e) for e in venv.envs]
-        for a, e in zip(alcs, venv.envs):
-            a.reset(e.target_y)
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            acts = np.stack([a.act(None) for a in alcs])
-            venv.step(acts)
-        return time.perf_counter() - t0, steps * venv.num_envs
-    env = env_or_venv
-    obs, _ = env.reset(seed=seed, options={"target_y": 0.0})
-    alc = ALC().bind(env)
-    alc.reset(env.target_y)
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        obs, r, te, tr, info = env.step(alc.act(obs))
-        if te or tr:
-            obs, _ = env.reset()
-            alc.reset(env.target_y)
-    return time.perf_counter() - t0, steps
+        env_or_venv.reset(seed=seed, options={"target_y": 0.0})
+    else:
+        env_or_venv.reset(seed=seed, options={"target_y": 0.0})
+    alcs = [ALC().bind(e) for e in envs]
+    for a, e in zip(alcs, envs):
+        a.reset(e.target_y)
+    t0 = None
+    for k in range(warmup + steps):
+        if k == warmup:
+            t0 = time.perf_counter()
+        if batched:
+            env_or_venv.step(np.stack([a.act(None) for a in alcs]))  # SAME_STEP autoreset inside
+        else:
+            obs, r, te, tr, info = env_or_venv.step(alcs[0].act(None))
+            if te or tr:
+                env_or_venv.reset()
+                alcs[0].reset(env_or_venv.target_y)
+    return time.perf_counter() - t0, steps * len(envs)
 
 
 def main_env(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="lhd bench env", description=__doc__.split("\n\n")[0])
     p.add_argument("--config", default="env")
     p.add_argument("--num-envs", type=int, default=4, help="batched environments (default 4)")
-    p.add_argument("--steps", type=int, default=64, help="timed control steps (default 64 = 4 s)")
-    p.add_argument("--warmup", type=int, default=72, help="untimed steps first (drive towards the pile)")
+    p.add_argument("--steps", type=int, default=96, help="timed control steps (default 96 = 6 s, the dig)")
+    p.add_argument("--warmup", type=int, default=64, help="untimed steps first (the approach to the pile)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="EnvConfig overrides (dotted keys)")
     a = p.parse_args(argv)
@@ -77,19 +72,17 @@ def main_env(argv: list[str]) -> int:
            "depth": [cfg.ma_camera.height, cfg.ma_camera.width], **_cpu_info()}
     _log("building one environment (the first run settles and caches the piles) ...")
     env = MuckingEnv(cfg, seed=a.seed)
-    env.reset(seed=a.seed, options={"target_y": 0.0, "pile_shape": "convex"})
-    _run_env(env, a.warmup, False, a.seed)
-    wall, n = _run_env(env, a.steps, False, a.seed + 1)
-    # restart from the start pose so the timed window includes the approach and the dig
+    env.reset_pile(pile_shape="convex", seed=a.seed)
+    wall, n = _run_env(env, a.warmup, a.steps, False, a.seed)
     out["single"] = {"steps_per_s": round(n / wall, 3), "realtime_factor": round(n * cfg.control_dt / wall, 3),
                      "particles": int(env.world.soil.particle_count(0)), "substeps_per_control": env.world.last_substeps}
     _log("single:", out["single"])
     env.close()
     if a.num_envs > 1:
         venv = MuckingVectorEnv(a.num_envs, cfg, seed=a.seed)
-        venv.reset(seed=a.seed, options={"target_y": 0.0, "pile_shape": "convex"})
-        _run_env(venv, a.warmup, True, a.seed)
-        wall, n = _run_env(venv, a.steps, True, a.seed + 1)
+        for e in venv.envs:
+            e.reset_pile(pile_shape="convex", seed=a.seed)
+        wall, n = _run_env(venv, a.warmup, a.steps, True, a.seed)
         out["batched"] = {"num_envs": a.num_envs, "steps_per_s": round(n / wall, 3),
                           "realtime_factor_aggregate": round(n * cfg.control_dt / wall, 3),
                           "realtime_factor_per_env": round(n * cfg.control_dt / wall / a.num_envs, 3)}

@@ -173,18 +173,35 @@ class CoupledWorld:
         return np.stack([X[keep], Y[keep], ZZ[keep]], axis=1)
 
     def _settled_pile(self, i: int, shape: str) -> dict:
-        """A settled generation-0 pile (cached on disk per resolution, material and pile config)."""
+        """A settled generation-0 pile of `shape` as a particle state.
+
+        Default: soil_mpm's own initial piles (`soil_mpm.piles.default_pile`: the four shapes,
+        geostatic initial stress, damped settling, cached in .cache/piles by soil_mpm). With
+        `pile.toe_x > 0` (the small test pile of configs/env_test.yaml) the pile is built here
+        (`initial_pile_particles`, same shapes with the toe moved) and cached in .cache/piles.
+        Settling steps every environment's soil; the others are restored afterwards.
+        """
+        others = {j: self.save_pile(j) for j in range(self.n_envs) if j != i and self.soil.particle_count(j) > 0}
+        self.soil.disable_tool()
+        if self.cfg.pile.toe_x <= 0:
+            from soil_mpm.piles import default_pile
+            default_pile(self.soil, i, shape, seed=self._pile_cfg.seed)
+            state = self.save_pile(i)
+        else:
+            state = self._own_settled_pile(i, shape)
+        for j, sj in others.items():
+            self.soil.set_particles(j, sj["x"], sj["v"], sj["stress"], sj["J"], sj["C"], sj["state"])
+        return state
+
+    def _own_settled_pile(self, i: int, shape: str) -> dict:
         key = self._pile_key(shape)
         path = CACHE_DIR / f"{key}.npz"
         if path.exists():
             z = np.load(path)
             return {k: z[k] for k in z.files}
         pc = self._pile_cfg
-        self.soil.disable_tool(i)
         self.soil.set_material(i, density=self.soil_cfg.material.density, penetration_force_scaling=1.0)
         self.soil.set_particles(i, self.initial_pile_particles(shape))
-        # settling runs every env's soil; the others are restored afterwards
-        others = {j: self.soil.export(j) for j in range(self.n_envs) if j != i and self.soil.particle_count(j) > 0}
         t = 0.0
         while t < pc.settle_time - 1e-9:
             self.soil.step(0.1, damping=pc.settle_damping)
@@ -193,10 +210,7 @@ class CoupledWorld:
         while t < pc.rest_time - 1e-9:
             self.soil.step(0.1)
             t += 0.1
-        st = self.soil.export(i)
-        state = {k: st[k] for k in ("x", "v", "stress", "J", "C", "state")}
-        for j, sj in others.items():
-            self.soil.set_particles(j, sj["x"], sj["v"], sj["stress"], sj["J"], sj["C"], sj["state"])
+        state = self.save_pile(i)
         CACHE_DIR.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(".tmp.npz")
         np.savez_compressed(tmp, **state)
@@ -206,9 +220,11 @@ class CoupledWorld:
     def reset_pile(self, i: int, shape: str, density: float, penetration_scaling: float, state=None, seed: int = 0):
         st = self._settled_pile(i, shape) if state is None else state
         self.soil.disable_tool(i)
-        # the settled state was made at the nominal density; set_material rescales its stress
-        self.soil.set_material(i, density=self.soil_cfg.material.density, penetration_force_scaling=1.0)
-        self.soil.set_particles(i, st["x"], st["v"], st["stress"], st["J"], st["C"], st["state"])
+        # a settled state holds the stress of the density it was saved at (generation 0: the
+        # config's nominal density); set_material then rescales the stress to the new density
+        self.soil.set_material(i, density=float(st.get("density", self.soil_cfg.material.density)),
+                               penetration_force_scaling=1.0)
+        self.soil.set_particles(i, self._clamp_inside(st["x"]), st["v"], st["stress"], st["J"], st["C"], st["state"])
         self.soil.set_material(i, density=float(density), penetration_force_scaling=float(penetration_scaling))
         self.soil.reset_errors(i)
         self._reset_soil_history(i)
@@ -216,21 +232,49 @@ class CoupledWorld:
 
     def _reset_soil_history(self, i: int) -> None:
         """Make env i's soil run independent of what ran before a pile (re)load: zero its grid-speed
-        record (the CFL substep count reads it) and, with one env, the solver's substep counter
-        (the sleep-check cadence). With several envs the CFL substep count is shared (the max over
-        envs), so a batched run is reproducible as a whole, not env by env. Reads solver internals
+        record (the CFL substep count reads it) and the solver's substep counter (the phase of its
+        sleep checks; resetting it only shifts that phase for the other envs). With several envs
+        the CFL substep count is shared (the max over envs), so a batched run is reproducible as
+        a whole (same seeds, same call sequence), not env by env. Reads solver internals
         (`v_slice`, `_substep_count`) until soil_mpm offers this as an API."""
         soil = self.soil
         if hasattr(soil, "v_slice"):
             vs = soil.v_slice.to_numpy()
             vs[i] = 0.0
             soil.v_slice.from_numpy(vs)
-        if self.n_envs == 1 and hasattr(soil, "_substep_count"):
+        if hasattr(soil, "_substep_count"):
             soil._substep_count = 0
+
+    def _clamp_inside(self, x: np.ndarray) -> np.ndarray:
+        """Move particles that sit on or just outside a wall (the solver tolerates up to one cell
+        during a step, but `set_particles` accepts only strictly inside points) 1 mm inside."""
+        x = np.array(x, dtype=np.float64, copy=True)
+        eps = 1e-3
+        d = self.drift
+        x[:, 0] = np.clip(x[:, 0], self.soil.x_min + eps, d.length - eps)
+        x[:, 1] = np.clip(x[:, 1], -d.half_width + eps, d.half_width - eps)
+        x[:, 2] = np.clip(x[:, 2], eps, d.roof_z(x[:, 1]) - eps)
+        return x
+
+    def _remove_particles(self, i: int, mask: np.ndarray) -> float:
+        """Remove env i's particles where mask (the bucket's contents, dumped): like
+        `MPMSolver.remove_particles`, but with the remaining particles clamped inside the domain
+        first (remove_particles re-checks them strictly and fails on wall-touching ones)."""
+        d = self.soil.export(i)
+        keep = ~mask
+        removed = float(mask.sum()) * self.soil.particle_mass(i)
+        rm = self.soil.removed_mass.copy()
+        self.soil.set_particles(i, self._clamp_inside(d["x"][keep]), d["v"][keep], d["stress"][keep], d["J"][keep],
+                                d["C"][keep], d["state"][keep])
+        rm[i] += removed
+        self.soil.removed_mass = rm
+        return removed
 
     def save_pile(self, i: int) -> dict:
         st = self.soil.export(i)
-        return {k: st[k].copy() for k in ("x", "v", "stress", "J", "C", "state")}
+        out = {k: st[k].copy() for k in ("x", "v", "stress", "J", "C", "state")}
+        out["density"] = float(self.soil.material(i).density)
+        return out
 
     # ------------------------------------------------------------------ vehicle
     def reset_vehicle(self, i: int, x: float, y: float, yaw: float) -> None:
@@ -239,7 +283,7 @@ class CoupledWorld:
         if self.soil.particle_count(i) > 0:
             mask = self._in_bucket_mask(i)
             if mask.any():
-                self.soil.remove_particles(i, mask)
+                self._remove_particles(i, mask)
         veh = self.vehicles[i]
         veh.reset(start_pose=(x, y, yaw))
         veh.set_gear(1)
