@@ -47,6 +47,7 @@ def run(preset: str = "train", seconds: float = 2.0, speed: float = 1.6, n_envs:
     n_steps = int(round(seconds / control_dt))
     subs, act, forces = 0, [], []
     t0 = time.perf_counter()
+    c0 = time.process_time()
     for i in range(n_steps):
         r = s.step(control_dt)
         subs += r.substeps
@@ -54,6 +55,7 @@ def run(preset: str = "train", seconds: float = 2.0, speed: float = 1.6, n_envs:
         if i % 10 == 0:
             act.append(s.active_count())
     wall = time.perf_counter() - t0
+    cpu = time.process_time() - c0
     npart = s.particle_count()
     pos_w, q_w = s.tool_pose(0)
     from .tools import hull_world
@@ -66,7 +68,8 @@ def run(preset: str = "train", seconds: float = 2.0, speed: float = 1.6, n_envs:
         "active_particle_substeps_per_s": round(float(np.mean(act)) * subs / wall) if act else 0,
         "realtime_factor": round(seconds / wall, 3),
         "substeps_per_s_wall": round(subs / wall, 1), "substep_dt": round(seconds / subs, 6),
-        "simulated_s": seconds, "wall_s": round(wall, 3), "tool_speed": speed,
+        "simulated_s": seconds, "wall_s": round(wall, 3), "cpu_s": round(cpu, 3),
+        "cpu_utilisation": round(cpu / wall, 2), "tool_speed": speed,
         "threads": rt["threads"], "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
         "setup_s": round(setup_s, 2), "sleeping": bool(sleep), "dx": cfg.resolution.dx,
         "ppc": list(cfg.resolution.ppc), "bucket_mass_kg": round(m_in, 1),

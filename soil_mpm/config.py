@@ -111,7 +111,7 @@ class SleepConfig:
     v_wake: float = 0.05                 # m/s: a sleeper wakes when a grid node next to it moves faster
     a_wake: float = 2.0                  # m/s^2: ... or when a static node's unbalanced acceleration exceeds this
     check_every: int = 4                 # substeps between wake checks of sleepers
-    tool_margin_cells: float = 3.0       # sleepers within this distance of the tool's box wake up
+    tool_margin_cells: float = 1.5       # sleepers within this distance of the tool's box wake up
     rebuild_every: int = 256             # substeps between exact rebuilds of the static grid
 
     def __post_init__(self) -> None:

@@ -128,8 +128,9 @@ class MPMSolver:
         self.calm = ti.field(ti.f32, shape=(E, P))
         self.n_part = ti.field(ti.i32, shape=E)
         # --- grid
-        self.gm = ti.field(ti.f32, shape=G3)
-        self.gp = ti.Vector.field(3, ti.f32, shape=G3)
+        # active grid: (momentum x, y, z, mass) packed, one address per node
+        self.g4 = ti.Vector.field(4, ti.f32, shape=G3)
+        self.slice_hit = ti.field(ti.i32, shape=(E, self.NX))
         self.gv = ti.Vector.field(3, ti.f32, shape=G3)
         self.sm = ti.field(ti.f32, shape=G3)        # static (sleepers) mass
         self.sf = ti.Vector.field(3, ti.f32, shape=G3)  # static stress force
@@ -280,7 +281,7 @@ class MPMSolver:
         counter, time, CFL history): the same calls after reset() give the same results.
         (Environments share the CFL substep, so a run of one env is reproducible given the
         whole batch's inputs.)"""
-        for f in (self.gm, self.gp, self.gv, self.sm, self.sf, self.gwake, self.v_slice, self.f_slice,
+        for f in (self.g4, self.slice_hit, self.gv, self.sm, self.sf, self.gwake, self.v_slice, self.f_slice,
                   self.t_slice, self.imp_f, self.imp_t, self.n_part, self.err_nan, self.err_esc, self.state,
                   self.calm, self.x, self.v, self.C, self.sig, self.tool_on):
             f.fill(0)
@@ -352,6 +353,7 @@ class MPMSolver:
             self.tvel[e] = lv[i].tolist()
             self.tomg[e] = av[i].tolist()
             self.tool_on[e] = 1
+        self.k_tool_prepare()
 
     def disable_tool(self, env: int | None = None) -> None:
         for e in (range(self.E) if env is None else [self._check_env(env)]):
@@ -407,7 +409,6 @@ class MPMSolver:
         self._substep_count += 1
         k = self._substep_count
         check = self.sleep_on and (k % self.check_every == 0)
-        self.k_tool_prepare()
         self.k_p2g(dt)
         self.k_grid(dt, damping, 1 if check else 0)
         self.k_tool_reduce(dt)
@@ -570,24 +571,30 @@ class MPMSolver:
                 nrm = R @ nl
         return best, nrm
 
+    @ti.func
+    def _tool_prepare(self, e):
+        """World transforms and bounding box of env e's tool parts at its current pose."""
+        lo = ti.Vector([1e9, 1e9, 1e9])
+        hi = ti.Vector([-1e9, -1e9, -1e9])
+        for k in range(self.n_parts[None]):
+            R = self.tR[e] @ self.part_R[k]
+            c = self.tpos[e] + self.tR[e] @ self.part_c[k]
+            self.pw_R[e, k] = R
+            self.pw_c[e, k] = c
+            ext = ti.abs(R) @ self.part_h[k]
+            lo = ti.min(lo, c - ext)
+            hi = ti.max(hi, c + ext)
+        self.t_lo[e] = lo
+        self.t_hi[e] = hi
+        for s in ti.static(range(2)):
+            self.edge_w[e, s] = self.tpos[e] + self.tR[e] @ self.edge_local[s]
+
+
     @ti.kernel
     def k_tool_prepare(self):
         for e in range(self.E):
             if self.tool_on[e]:
-                lo = ti.Vector([1e9, 1e9, 1e9])
-                hi = ti.Vector([-1e9, -1e9, -1e9])
-                for k in range(self.n_parts[None]):
-                    R = self.tR[e] @ self.part_R[k]
-                    c = self.tpos[e] + self.tR[e] @ self.part_c[k]
-                    self.pw_R[e, k] = R
-                    self.pw_c[e, k] = c
-                    ext = ti.abs(R) @ self.part_h[k]
-                    lo = ti.min(lo, c - ext)
-                    hi = ti.max(hi, c + ext)
-                self.t_lo[e] = lo
-                self.t_hi[e] = hi
-                for s in ti.static(range(2)):
-                    self.edge_w[e, s] = self.tpos[e] + self.tR[e] @ self.edge_local[s]
+                self._tool_prepare(e)
 
     @ti.func
     def _weights(self, xp):
@@ -610,13 +617,15 @@ class MPMSolver:
                     stress = (-dt * self.p_vol * self.J[e, p] * 4.0 * self.inv_dx * self.inv_dx) * self.sig[e, p]
                     affine = stress + pm * self.C[e, p]
                     mv = pm * self.v[e, p]
+                    for ii in ti.static(range(3)):
+                        self.slice_hit[e, base[0] + ii] = 1
                     for i, j, k in ti.static(ti.ndrange(3, 3, 3)):
                         offs = ti.Vector([i, j, k])
                         dpos = (offs.cast(ti.f32) - fx) * self.dx
                         wt = w[i][0] * w[j][1] * w[k][2]
                         I = base + offs
-                        self.gm[e, I] = self.gm[e, I] + wt * pm
-                        self.gp[e, I] = self.gp[e, I] + wt * (mv + affine @ dpos)
+                        mom = wt * (mv + affine @ dpos)
+                        self.g4[e, I] = self.g4[e, I] + ti.Vector([mom[0], mom[1], mom[2], wt * pm])
 
     @ti.func
     def _wall_bc(self, v, n, mu):
@@ -642,8 +651,13 @@ class MPMSolver:
             tool = self.tool_on[e]
             lo = self.t_lo[e] - self.tool_margin
             hi = self.t_hi[e] + self.tool_margin
-            for j, k in ti.ndrange(self.NY, self.NZ):
-                ma = self.gm[e, i, j, k]
+            ny = self.NY
+            if full == 0 and self.slice_hit[e, i] == 0:
+                ny = 0  # no active particle touched this x-slice: nothing to do
+            self.slice_hit[e, i] = 0
+            for j, k in ti.ndrange(ny, self.NZ):
+                g4 = self.g4[e, i, j, k]
+                ma = g4[3]
                 if ma == 0.0 and full == 0:
                     self.gv[e, i, j, k] = ti.Vector([0.0, 0.0, 0.0])
                     self.gwake[e, i, j, k] = 0
@@ -653,7 +667,7 @@ class MPMSolver:
                 wake = 0
                 v = ti.Vector([0.0, 0.0, 0.0])
                 if m > meps:
-                    v = (self.gp[e, i, j, k] + dt * self.sf[e, i, j, k]) / m
+                    v = (ti.Vector([g4[0], g4[1], g4[2]]) + dt * self.sf[e, i, j, k]) / m
                     v[2] -= dt * self.gravity
                     if True:
                         if damping > 0:
@@ -701,8 +715,7 @@ class MPMSolver:
                                 wake = 1
                 self.gv[e, i, j, k] = v
                 self.gwake[e, i, j, k] = wake
-                self.gm[e, i, j, k] = 0.0
-                self.gp[e, i, j, k] = ti.Vector([0.0, 0.0, 0.0])
+                self.g4[e, i, j, k] = ti.Vector([0.0, 0.0, 0.0, 0.0])
             self.f_slice[e, i] = fsum
             self.t_slice[e, i] = tsum
             self.v_slice[e, i] = vmax
@@ -733,6 +746,7 @@ class MPMSolver:
                     c1 = (c1 - c0.dot(c1) * c0).normalized()
                     c2 = c0.cross(c1)
                     self.tR[e] = ti.Matrix.cols([c0, c1, c2])
+                self._tool_prepare(e)  # for the next substep
 
     @ti.func
     def _sym_eig(self, A):
@@ -743,7 +757,7 @@ class MPMSolver:
         for _sweep in range(8):
             off = A[0, 1] * A[0, 1] + A[0, 2] * A[0, 2] + A[1, 2] * A[1, 2]
             dia = A[0, 0] * A[0, 0] + A[1, 1] * A[1, 1] + A[2, 2] * A[2, 2]
-            if off <= 1e-14 * dia + 1e-30:
+            if off <= 1e-12 * dia + 1e-30:
                 break
             for pqr in ti.static([(0, 1, 2), (0, 2, 1), (1, 2, 0)]):
                 p, q, r = pqr
@@ -940,19 +954,36 @@ class MPMSolver:
                         coh *= self.pen_scale[e]
                 sinphi = self.sinphi[e]
                 tc = self.tcut[e]
-                if self.model[e] == MODEL_MC:
+                # cheap pre-test: inside the Drucker-Prager cone inscribed in Mohr-Coulomb
+                # (and below the cut-off) means elastic; only the rest pays for eigenvalues
+                tanphi = sinphi / ti.sqrt(1.0 - sinphi * sinphi)
+                den = ti.sqrt(9.0 + 12.0 * tanphi * tanphi)
+                I1 = sg.trace()
+                dev = sg - I1 / 3.0 * ti.Matrix.identity(ti.f32, 3)
+                sj = ti.sqrt(0.5 * (dev * dev).sum())
+                surely_elastic = sj + tanphi / den * I1 - 3.0 * coh / den < 0.0
+                if tc >= 0 and I1 / 3.0 + 2.0 * sj / ti.sqrt(3.0) > tc:
+                    surely_elastic = False
+                if surely_elastic:
+                    pass
+                elif self.model[e] == MODEL_MC:
                     # exact yield test on closed-form principal stresses; only plastic
                     # particles pay for the eigenvectors (Jacobi) and the return
                     ev = self._eigvals(sg)
                     kk = (1.0 + sinphi) / (1.0 - sinphi)
                     fy = kk * ev[0] - ev[2] - 2.0 * coh * ti.sqrt(kk)
                     if fy > 1e-6 * (ti.abs(ev[0]) + ti.abs(ev[2]) + coh) or (tc >= 0 and ev[0] > tc):
-                        wv, Q = self._sym_eig(sg)
-                        wv, Q = self._sort3(wv, Q)
-                        wv = self._mc_return(wv, lam, G, sinphi, self.sinpsi[e], coh)
-                        if tc >= 0:
-                            wv = ti.min(wv, tc)
-                        sg = Q @ ti.Matrix([[wv[0], 0.0, 0.0], [0.0, wv[1], 0.0], [0.0, 0.0, wv[2]]]) @ Q.transpose()
+                        r0 = self._mc_return(ev, lam, G, sinphi, self.sinpsi[e], coh)
+                        if r0[0] == r0[2]:
+                            # apex return: isotropic result, no eigenvectors needed
+                            sg = ti.min(r0[0], tc if tc >= 0 else r0[0]) * ti.Matrix.identity(ti.f32, 3)
+                        else:
+                            wv, Q = self._sym_eig(sg)
+                            wv, Q = self._sort3(wv, Q)
+                            wv = self._mc_return(wv, lam, G, sinphi, self.sinpsi[e], coh)
+                            if tc >= 0:
+                                wv = ti.min(wv, tc)
+                            sg = Q @ ti.Matrix([[wv[0], 0.0, 0.0], [0.0, wv[1], 0.0], [0.0, 0.0, wv[2]]]) @ Q.transpose()
                 else:
                     sg = self._dp_return_tensor(sg, lam, G, sinphi, self.sinpsi[e], coh)
                     if tc >= 0:

@@ -33,10 +33,10 @@ def test_mass_conservation_and_grid_transfer(fresh, block):
     s.state.from_numpy(st)
     s._rebuild_static()
     s.k_p2g(1e-3)
-    grid_m = float(s.gm.to_numpy()[0].sum(dtype=np.float64) + s.sm.to_numpy()[0].sum(dtype=np.float64))
+    grid_m = float(s.g4.to_numpy()[0, ..., 3].sum(dtype=np.float64) + s.sm.to_numpy()[0].sum(dtype=np.float64))
     assert grid_m == pytest.approx(m0, rel=1e-5)
-    s.gm.fill(0)
-    s.gp.fill(0)
+    s.g4.fill(0)
+    s.slice_hit.fill(0)
 
 
 def _heap(s, block, rng):
