@@ -131,6 +131,14 @@ class MPMSolver:
         # active grid: (momentum x, y, z, mass) packed, one address per node
         self.g4 = ti.Vector.field(4, ti.f32, shape=G3)
         self.slice_hit = ti.field(ti.i32, shape=(E, self.NX))
+        # slab colouring of the scatter
+        self.SLAB = 4
+        self.NS = (self.NX + self.SLAB - 1) // self.SLAB
+        self.NS2 = (self.NS + 1) // 2
+        self.slab_count = ti.field(ti.i32, shape=(E, self.NS))
+        self.slab_start = ti.field(ti.i32, shape=(E, self.NS))
+        self.slab_fill = ti.field(ti.i32, shape=(E, self.NS))
+        self.plist = ti.field(ti.i32, shape=(E, P))
         self.gv = ti.Vector.field(3, ti.f32, shape=G3)
         self.sm = ti.field(ti.f32, shape=G3)        # static (sleepers) mass
         self.sf = ti.Vector.field(3, ti.f32, shape=G3)  # static stress force
@@ -174,6 +182,8 @@ class MPMSolver:
         self.err_first = ti.field(ti.i32, shape=E)
 
         self.tool_geometry: ToolGeometry | None = None
+        self._n_host = [0] * E
+        self._nmax = 0
         self._substep_count = 0
         self.time = 0.0
         self.removed_mass = np.zeros(E)
@@ -270,6 +280,8 @@ class MPMSolver:
                            np.concatenate([np.asarray(state if state is not None else np.zeros(n), dtype=np.int32),
                                            np.zeros(self.P - n, dtype=np.int32)]))
         self.n_part[env] = n
+        self._n_host[env] = n
+        self._nmax = max(self._n_host)
         self.removed_mass[env] = 0.0
         self.err_nan[env] = 0
         self.err_esc[env] = 0
@@ -290,6 +302,8 @@ class MPMSolver:
         self._substep_count = 0
         self.time = 0.0
         self.removed_mass[:] = 0.0
+        self._n_host = [0] * self.E
+        self._nmax = 0
 
     def _set_env_rows(self, env, x, v, C, sig, J, state):
         for fld, a in ((self.x, x), (self.v, v), (self.C, C), (self.sig, sig), (self.J, J), (self.state, state)):
@@ -412,7 +426,7 @@ class MPMSolver:
         self.k_p2g(dt)
         self.k_grid(dt, damping, 1 if check else 0)
         self.k_tool_reduce(dt)
-        self.k_g2p(dt, 1 if self.sleep_on else 0)
+        self.k_g2p(dt, 1 if self.sleep_on else 0, self._nmax)
         if check:
             self.k_sleep_manage()
         if self.sleep_on and k % self.rebuild_every == 0:
@@ -604,28 +618,67 @@ class MPMSolver:
         w = [0.5 * (1.5 - fx) ** 2, 0.75 - (fx - 1.0) ** 2, 0.5 * (fx - 0.5) ** 2]
         return base, fx, w
 
+    @ti.func
+    def _scatter(self, e, p, dt, pm):
+        xp = self.x[e, p]
+        base, fx, w = self._weights(xp)
+        stress = (-dt * self.p_vol * self.J[e, p] * 4.0 * self.inv_dx * self.inv_dx) * self.sig[e, p]
+        affine = stress + pm * self.C[e, p]
+        mv = pm * self.v[e, p]
+        for ii in ti.static(range(3)):
+            self.slice_hit[e, base[0] + ii] = 1
+        for i, j, k in ti.static(ti.ndrange(3, 3, 3)):
+            offs = ti.Vector([i, j, k])
+            dpos = (offs.cast(ti.f32) - fx) * self.dx
+            wt = w[i][0] * w[j][1] * w[k][2]
+            I = base + offs
+            mom = wt * (mv + affine @ dpos)
+            # plain load/add/store: no other thread writes this node in this pass
+            self.g4[e, I] = self.g4[e, I] + ti.Vector([mom[0], mom[1], mom[2], wt * pm])
+
     @ti.kernel
-    def k_p2g(self, dt: ti.f32):
-        # One thread per environment; plain (non-atomic) accumulation in a fixed order.
+    def k_bin(self):
+        """Bin active particles by x-slab (SLAB cells wide), serially per environment so the
+        order inside a slab is the particle order (deterministic)."""
         ti.loop_config(block_dim=1)
         for e in range(self.E):
-            pm = self.rho[e] * self.p_vol
+            for sl in range(self.NS):
+                self.slab_count[e, sl] = 0
             for p in range(self.n_part[e]):
                 if self.state[e, p] <= WANT_SLEEP:
-                    xp = self.x[e, p]
-                    base, fx, w = self._weights(xp)
-                    stress = (-dt * self.p_vol * self.J[e, p] * 4.0 * self.inv_dx * self.inv_dx) * self.sig[e, p]
-                    affine = stress + pm * self.C[e, p]
-                    mv = pm * self.v[e, p]
-                    for ii in ti.static(range(3)):
-                        self.slice_hit[e, base[0] + ii] = 1
-                    for i, j, k in ti.static(ti.ndrange(3, 3, 3)):
-                        offs = ti.Vector([i, j, k])
-                        dpos = (offs.cast(ti.f32) - fx) * self.dx
-                        wt = w[i][0] * w[j][1] * w[k][2]
-                        I = base + offs
-                        mom = wt * (mv + affine @ dpos)
-                        self.g4[e, I] = self.g4[e, I] + ti.Vector([mom[0], mom[1], mom[2], wt * pm])
+                    b = ti.cast((self.x[e, p][0] - self.ox) * self.inv_dx - 0.5, ti.i32)
+                    sl = b // self.SLAB
+                    self.slab_count[e, sl] = self.slab_count[e, sl] + 1
+            acc = 0
+            for sl in range(self.NS):
+                self.slab_start[e, sl] = acc
+                self.slab_fill[e, sl] = acc
+                acc += self.slab_count[e, sl]
+            for p in range(self.n_part[e]):
+                if self.state[e, p] <= WANT_SLEEP:
+                    b = ti.cast((self.x[e, p][0] - self.ox) * self.inv_dx - 0.5, ti.i32)
+                    sl = b // self.SLAB
+                    self.plist[e, self.slab_fill[e, sl]] = p
+                    self.slab_fill[e, sl] = self.slab_fill[e, sl] + 1
+
+    @ti.kernel
+    def k_p2g_color(self, dt: ti.f32, color: ti.i32):
+        """Scatter the slabs of one colour (even or odd) in parallel: a particle in slab s
+        touches nodes of slabs s and s+1 only, so slabs two apart never share a node."""
+        ti.loop_config(block_dim=1)
+        for e, q in ti.ndrange(self.E, self.NS2):
+            sl = 2 * q + color
+            if sl < self.NS:
+                pm = self.rho[e] * self.p_vol
+                st = self.slab_start[e, sl]
+                for t in range(self.slab_count[e, sl]):
+                    self._scatter(e, self.plist[e, st + t], dt, pm)
+
+    def k_p2g(self, dt: float) -> None:
+        """Particle-to-grid transfer of the active particles (no float atomics)."""
+        self.k_bin()
+        self.k_p2g_color(dt, 0)
+        self.k_p2g_color(dt, 1)
 
     @ti.func
     def _wall_bc(self, v, n, mu):
@@ -749,12 +802,12 @@ class MPMSolver:
                 self._tool_prepare(e)  # for the next substep
 
     @ti.func
-    def _sym_eig(self, A):
+    def _sym_eig(self, A, sweeps: ti.template() = 8):
         """Eigen-decomposition of a symmetric 3x3 matrix by cyclic Jacobi rotations (robust for
         repeated eigenvalues, where taichi's analytic sym_eig loses orthogonality in f32).
         Returns (eigenvalues, eigenvectors as columns)."""
         V = ti.Matrix.identity(ti.f32, 3)
-        for _sweep in range(8):
+        for _sweep in range(sweeps):
             off = A[0, 1] * A[0, 1] + A[0, 2] * A[0, 2] + A[1, 2] * A[1, 2]
             dia = A[0, 0] * A[0, 0] + A[1, 1] * A[1, 1] + A[2, 2] * A[2, 2]
             if off <= 1e-12 * dia + 1e-30:
@@ -785,6 +838,66 @@ class MPMSolver:
                         V[k, p] = c * vkp - sn * vkq
                         V[k, q] = sn * vkp + c * vkq
         return ti.Vector([A[0, 0], A[1, 1], A[2, 2]]), V
+
+    @ti.func
+    def _null_vec(self, M):
+        """Unit vector spanning the null space of a rank-2 symmetric 3x3 matrix (the
+        largest cross product of two of its rows)."""
+        r0 = ti.Vector([M[0, 0], M[0, 1], M[0, 2]])
+        r1 = ti.Vector([M[1, 0], M[1, 1], M[1, 2]])
+        r2 = ti.Vector([M[2, 0], M[2, 1], M[2, 2]])
+        c = r0.cross(r1)
+        n = c.norm_sqr()
+        c2 = r0.cross(r2)
+        n2 = c2.norm_sqr()
+        if n2 > n:
+            c = c2
+            n = n2
+        c3 = r1.cross(r2)
+        n3 = c3.norm_sqr()
+        if n3 > n:
+            c = c3
+            n = n3
+        return c / ti.sqrt(ti.max(n, 1e-37))
+
+    @ti.func
+    def _eigvecs(self, A, ev):
+        """Eigenvectors (columns, matching the descending eigenvalues ev) of a symmetric 3x3
+        matrix in closed form: the most isolated eigenvalue's vector first (null space of
+        A - ev I by cross products of rows), the second orthogonalised against it, the third
+        their cross product. Where two eigenvalues nearly coincide, any orthonormal pair in
+        their plane is an eigenbasis up to an error of the size of their gap, so the spectral
+        reconstruction stays accurate to f32 round-off."""
+        I3 = ti.Matrix.identity(ti.f32, 3)
+        g01 = ev[0] - ev[1]
+        g12 = ev[1] - ev[2]
+        Q = I3
+        if ti.max(g01, g12) > 1e-7 * (ti.abs(ev[0]) + ti.abs(ev[2])) + 1e-30:
+            ia = 0
+            ib = 2
+            if g01 < g12:
+                ia = 2
+                ib = 0
+            va = self._null_vec(A - ev[ia] * I3)
+            vb = self._null_vec(A - ev[ib] * I3)
+            vb = vb - vb.dot(va) * va
+            nb = vb.norm()
+            if nb < 1e-3:
+                # degenerate pair: any unit vector orthogonal to va
+                t = ti.Vector([1.0, 0.0, 0.0])
+                if ti.abs(va[0]) > 0.6:
+                    t = ti.Vector([0.0, 1.0, 0.0])
+                vb = t - t.dot(va) * va
+                nb = vb.norm()
+            vb = vb / nb
+            v0 = va
+            v2 = vb
+            if ia == 2:
+                v0 = vb
+                v2 = va
+            v1 = v2.cross(v0)
+            Q = ti.Matrix.cols([v0, v1, v2])
+        return Q
 
     @ti.func
     def _eigvals(self, A):
@@ -925,8 +1038,8 @@ class MPMSolver:
         return out
 
     @ti.kernel
-    def k_g2p(self, dt: ti.f32, sleep_on: ti.i32):
-        for e, p in ti.ndrange(self.E, self.P):
+    def k_g2p(self, dt: ti.f32, sleep_on: ti.i32, nmax: ti.i32):
+        for e, p in ti.ndrange(self.E, nmax):
             if p < self.n_part[e] and self.state[e, p] <= WANT_SLEEP:
                 xp = self.x[e, p]
                 base, fx, w = self._weights(xp)
@@ -978,7 +1091,11 @@ class MPMSolver:
                             # apex return: isotropic result, no eigenvectors needed
                             sg = ti.min(r0[0], tc if tc >= 0 else r0[0]) * ti.Matrix.identity(ti.f32, 3)
                         else:
-                            wv, Q = self._sym_eig(sg)
+                            # closed-form eigenvectors, polished by one Jacobi sweep on
+                            # Q^T sigma Q (already nearly diagonal)
+                            Q0 = self._eigvecs(sg, ev)
+                            wv, V = self._sym_eig(Q0.transpose() @ sg @ Q0, 1)
+                            Q = Q0 @ V
                             wv, Q = self._sort3(wv, Q)
                             wv = self._mc_return(wv, lam, G, sinphi, self.sinpsi[e], coh)
                             if tc >= 0:
