@@ -1,0 +1,338 @@
+"""Soil-study scenarios: the classic experiments a granular soil model must reproduce.
+
+Each function builds its own small world with the package's solver (`MPMSolver`), runs it
+and returns a dict of measured figures next to the reference value where one exists.
+They are the public API behind the validation tests (`tests/soil/test_validation.py`) and
+are meant for users' own soil studies too (vary the friction angle, cohesion, resolution).
+
+Geometry. All scenarios are quasi-2D slabs (plane strain in x-z): the "drift" of each
+world is a thin slot of thickness `thickness` (a few cells) with frictionless side walls,
+which is the geometry of the experiments (Lube et al. 2005 channel collapses, Reece/McKyes
+wide-blade cutting). The slot is a `DriftGeometry` like the real drift, so the same
+boundary code (Coulomb floor, frictionless walls here, the end wall at x = length) is tested.
+Material always starts stress-free and is brought to rest by the solver itself (with a
+grid damping phase where stated); no stress state is prescribed.
+
+Units SI; `preset` picks the resolution of `configs/soil.yaml` ("train" 0.32 m, "fidelity"
+0.1 m) unless `dx` is given explicitly.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from lhd_common.drift import DriftGeometry
+from lhd_common.geometry import BoxPart, ToolGeometry
+
+from .config import load_soil_config
+from .earthmoving import fee
+from .solver import MPMSolver
+
+G = 9.81
+
+
+# ------------------------------------------------------------------------- helpers
+def _slab_world(length: float, height: float, thickness: float, dx: float | None, preset: str,
+                friction_deg: float, cohesion_pa: float, density: float, floor_friction: float,
+                max_particles: int, x_min: float = 0.0, sleep: bool = False,
+                material: dict | None = None, tool: dict | None = None) -> MPMSolver:
+    """A quasi-2D slot `thickness` wide (y), `length` long (x, end wall at x = length, open
+    end at x_min), `height` tall, with frictionless side walls and a Coulomb floor."""
+    rise = min(0.02, 0.25 * thickness)  # the DriftGeometry's roof arc; kept tiny and above the soil
+    drift = DriftGeometry(width=thickness, height=height, wall_height=height - rise, length=length,
+                          pile_depth=0.5 * length, floor_friction=floor_friction, wall_friction=0.0)
+    mat = {"friction_angle_deg": float(friction_deg), "cohesion": float(cohesion_pa), "density": float(density),
+           "density_spread": 0.0}
+    mat.update(material or {})
+    over: dict[str, Any] = {"material": mat, "domain": {"x_min": float(x_min)}, "sleep": {"enabled": bool(sleep)}}
+    if dx is not None:
+        over["resolution"] = {"dx": float(dx)}
+    if tool:
+        over["tool"] = tool
+    cfg = load_soil_config(preset=preset, overrides=over)
+    return MPMSolver(n_envs=1, max_particles=max_particles, cfg=cfg, drift=drift)
+
+
+def _lattice(solver: MPMSolver, lo, hi) -> np.ndarray:
+    """Particle positions filling the box [lo, hi] on the solver's particle lattice
+    (ppc per axis, spacing dx/ppc, aligned to the grid so cells hold ppc^3 particles)."""
+    sp = solver.p_spacing
+    axes = []
+    for a in range(3):
+        o = solver.origin[a]
+        k0 = math.ceil((lo[a] - o) / sp[a] - 0.5 + 1e-9)
+        k1 = math.floor((hi[a] - o) / sp[a] - 0.5 - 1e-9)
+        axes.append(o + (np.arange(k0, k1 + 1) + 0.5) * sp[a])
+    X, Y, Z = np.meshgrid(*axes, indexing="ij")
+    return np.column_stack([X.ravel(), Y.ravel(), Z.ravel()])
+
+
+def _surface_profile(x: np.ndarray, z: np.ndarray, bins: np.ndarray, top: float) -> np.ndarray:
+    """Surface height per x bin: the highest particle top (z + half spacing); 0 where empty."""
+    idx = np.digitize(x, bins) - 1
+    h = np.zeros(len(bins) - 1)
+    ok = (idx >= 0) & (idx < len(h))
+    np.maximum.at(h, idx[ok], z[ok] + top)
+    return h
+
+
+def _settle(solver: MPMSolver, t_max: float, chunk: float = 0.1, ke_tol: float = 1e-6,
+            damping: float = 0.0, t_min: float = 0.0) -> float:
+    """Step until the kinetic energy per unit potential scale falls below ke_tol (or t_max)."""
+    m = solver.total_mass(0)
+    scale = m * G * 1.0
+    t = 0.0
+    while t < t_max:
+        solver.step(chunk, damping=damping)
+        t += chunk
+        if t >= t_min and solver.kinetic_energy(0) < ke_tol * scale:
+            break
+    return t
+
+
+# ------------------------------------------------------------------------- hydrostatic
+def hydrostatic(height: float = 2.0, preset: str = "fidelity", dx: float | None = None,
+                friction_deg: float = 50.0, cohesion_pa: float = 6000.0, density: float = 2700.0,
+                length_factor: float = 4.0, t_settle: float = 4.0) -> dict:
+    """Geostatic layer: a layer `height` deep and `length_factor`*height long against the
+    frictionless end wall, settled under gravity from a stress-free start (a damped phase of
+    1.5 s, then undamped to `t_settle`). In a laterally uniform layer the vertical stress at
+    height z equals g times the mass above z per unit area, whatever the lateral stress
+    ratio. It is checked within one layer height of the end wall (away from the free edge at
+    the other end), one grid-cell layer at a time: the mean vertical Cauchy stress of the
+    particles in the layer against g * (mass of the particles above the layer's mean height)
+    / area, i.e. rho*g*z with the density and depth the solver actually has. The top two and
+    bottom two cell layers are excluded (the free surface, where depth -> 0, and the floor's
+    boundary-condition band).
+
+    Returns `max_rel_error` over the checked layers, `mean_rel_error`, the profile
+    (`height_m`, `sigma_zz_pa`, `expected_pa`), `particle_scatter` (the std of single
+    particles' sigma_zz around their layer's mean, relative to it: MPM's momentum balance
+    constrains the layer mean, not each of the 8 particles of a cell) and the settled `mass_kg`.
+    """
+    s = _probe_dx(preset, dx)
+    th = 2 * s
+    length = length_factor * height + 4 * s
+    solver = _slab_world(length, height + 4 * s, th, dx, preset, friction_deg, cohesion_pa, density,
+                         floor_friction=0.8, max_particles=_cap(length, height, th, s))
+    x = _lattice(solver, (length - length_factor * height, -th / 2, 0.0), (length, th / 2, height))
+    solver.set_particles(0, x)
+    t = 0.0
+    while t < t_settle - 1e-9:
+        solver.step(0.1, damping=5.0 if t < 1.5 else 0.0)
+        t += 0.1
+    d = solver.export(0)
+    x, z, szz = d["x"][:, 0], d["x"][:, 2], -d["stress"][:, 2, 2]
+    near = x > length - height
+    area = height * th
+    pm = solver.particle_mass(0)
+    zn, sn = np.sort(z[near]), szz[near]
+    layer = np.floor((z[near] - solver.origin[2]) / s + 1e-6).astype(int)
+    ks = np.unique(layer)
+    heights, sig, exp, scatter = [], [], [], []
+    for k in ks[2:-2]:
+        sel = layer == k
+        if sel.sum() < 8:
+            continue
+        zc = float(np.mean(z[near][sel]))
+        m_above = pm * (len(zn) - np.searchsorted(zn, zc, side="right"))
+        heights.append(zc)
+        sig.append(float(np.mean(sn[sel])))
+        exp.append(G * m_above / area)
+        scatter.append(float(np.std(sn[sel]) / max(abs(np.mean(sn[sel])), 1e-9)))
+    heights, sig, exp = map(np.asarray, (heights, sig, exp))
+    err = np.abs(sig - exp) / exp
+    return {"max_rel_error": float(err.max()), "mean_rel_error": float(err.mean()), "height_m": heights,
+            "sigma_zz_pa": sig, "expected_pa": exp, "particle_scatter": float(np.mean(scatter)),
+            "mass_kg": solver.total_mass(0), "settle_time_s": t, "dx": solver.dx}
+
+
+# ------------------------------------------------------------------------- column collapse
+def column_collapse(aspect_ratio: float, friction_deg: float, cohesion_pa: float = 0.0,
+                    preset: str = "fidelity", dx: float | None = None, base_length: float = 1.0,
+                    density: float = 2000.0, floor_friction: float = 0.8, t_max: float = 6.0) -> dict:
+    """Granular column collapse in a quasi-2D channel (Lube et al. 2005; Lajeunesse 2005;
+    Balmforth & Kerswell 2005). A column L0 = `base_length` long and H0 = a*L0 tall stands
+    against the end wall (x = length) and is released on a rough floor at t = 0; it spreads
+    towards -x until at rest. Measured: the runout L_inf (from the wall to the deposit's front,
+    the 0.2 % quantile of particle x, so a few stray grains do not count), the final height
+    H_inf (the 99.8 % quantile of z) and the deposit's flank angle (a line fitted to the surface
+    profile between 20 % and 80 % of H_inf).
+
+    Returns `runout_ratio` = (L_inf - L0)/L0, `final_height_ratio` = H_inf/H0,
+    `deposit_angle_deg` and the quasi-2D reference `reference_runout_ratio` (1.2*a for a < 2.5,
+    1.2*2.5^(1/3)*a^(2/3) above, continuous at a = 2.5).
+    """
+    a = float(aspect_ratio)
+    if not (math.isfinite(a) and 0 < a <= 10):
+        raise ValueError(f"column_collapse: aspect_ratio must be in (0, 10], got {aspect_ratio}")
+    s = _probe_dx(preset, dx)
+    L0, H0 = float(base_length), a * float(base_length)
+    ref = 1.2 * a if a < 2.5 else 1.2 * 2.5 ** (1 / 3) * a ** (2 / 3)
+    length = L0 * (1.0 + 2.0 * ref + 1.0) + 6 * s  # room for twice the expected runout
+    th = 2 * s
+    solver = _slab_world(length, H0 + 4 * s, th, dx, preset, friction_deg, cohesion_pa, density,
+                         floor_friction=floor_friction, max_particles=_cap(L0, H0, th, s))
+    x = _lattice(solver, (length - L0, -th / 2, 0.0), (length, th / 2, H0))
+    solver.set_particles(0, x)
+    t = _settle(solver, t_max, chunk=0.1, ke_tol=1e-7, t_min=1.0)
+    d = solver.export(0)
+    px, pz = d["x"][:, 0], d["x"][:, 2]
+    half = 0.5 * solver.p_spacing
+    front = float(np.quantile(px, 0.002)) - half[0]
+    L_inf = length - front
+    H_inf = float(np.quantile(pz, 0.998)) + half[2]
+    bins = np.arange(front, length + 1e-9, s)
+    prof = _surface_profile(px, pz, bins, half[2])
+    xc = 0.5 * (bins[:-1] + bins[1:])
+    sel = (prof > 0.2 * H_inf) & (prof < 0.8 * H_inf)
+    angle = float(np.degrees(np.arctan(abs(np.polyfit(xc[sel], prof[sel], 1)[0])))) if sel.sum() >= 2 else float("nan")
+    return {"runout_ratio": (L_inf - L0) / L0, "final_height_ratio": H_inf / H0, "deposit_angle_deg": angle,
+            "reference_runout_ratio": ref, "runout_m": L_inf, "time_s": t, "dx": solver.dx,
+            "mass_conserved": bool(solver.total_mass(0) == len(x) * solver.particle_mass(0))}
+
+
+# ------------------------------------------------------------------------- angle of repose
+def repose(friction_deg: float, cohesion_pa: float = 0.0, preset: str = "fidelity", dx: float | None = None,
+           height: float = 1.0, density: float = 2000.0, damping: float = 10.0, t_max: float = 8.0) -> dict:
+    """Angle of repose from a slow dam break (quasi-2D): a block `height` tall and `height`
+    long stands against the end wall with its free face vertical and is released on a rough
+    floor under strong grid damping (`damping` 1/s, so the slump is quasi-static and inertia
+    does not carry material past the static limit). It slumps until the slope is statically
+    stable. The repose angle is that of the deposit's flank: a line fitted to the surface
+    profile between 20 % and 80 % of the final height. For a cohesionless Mohr-Coulomb soil
+    an infinite slope is stable up to phi, so the angle must come out at or just below phi
+    (numerical dissipation lowers it a little); cohesion lets the slope stand steeper.
+    The damping is a settling device here (it breaks momentum conservation), named so.
+    """
+    s = _probe_dx(preset, dx)
+    L0 = H0 = float(height)
+    length = L0 * 4.0 + 6 * s
+    th = 2 * s
+    solver = _slab_world(length, H0 + 4 * s, th, dx, preset, friction_deg, cohesion_pa, density,
+                         floor_friction=0.8, max_particles=_cap(L0, H0, th, s))
+    x = _lattice(solver, (length - L0, -th / 2, 0.0), (length, th / 2, H0))
+    solver.set_particles(0, x)
+    t = _settle(solver, t_max, chunk=0.1, ke_tol=1e-8, damping=damping, t_min=1.0)
+    d = solver.export(0)
+    px, pz = d["x"][:, 0], d["x"][:, 2]
+    half = 0.5 * solver.p_spacing
+    front = float(np.quantile(px, 0.002)) - half[0]
+    H_inf = float(np.quantile(pz, 0.998)) + half[2]
+    bins = np.arange(front, length + 1e-9, s)
+    prof = _surface_profile(px, pz, bins, half[2])
+    xc = 0.5 * (bins[:-1] + bins[1:])
+    sel = (prof > 0.2 * H_inf) & (prof < 0.8 * H_inf)
+    angle = float(np.degrees(np.arctan(abs(np.polyfit(xc[sel], prof[sel], 1)[0])))) if sel.sum() >= 2 else float("nan")
+    return {"angle_deg": angle, "friction_deg": float(friction_deg), "final_height_ratio": H_inf / H0,
+            "runout_ratio": (length - front - L0) / L0, "dx": solver.dx, "time_s": t,
+            "profile_x_m": xc, "profile_z_m": prof}
+
+
+# ------------------------------------------------------------------------- blade cutting
+def blade_cutting(width: float, depth: float, rake_deg: float, friction_deg: float, cohesion_pa: float = 0.0,
+                  speed: float = 0.4, preset: str = "fidelity", dx: float | None = None, density: float = 2000.0,
+                  tool_friction: float = 0.3, travel: float | None = None, bed_depth: float | None = None) -> dict:
+    """A flat blade of width `width` cutting `depth` deep through a level bed at `speed`
+    (quasi-static: slow enough that inertia, rho*v^2*depth, is a few % of the weight term).
+
+    Quasi-2D: the slot is 2 cells wide with frictionless walls and the blade spans it; forces
+    are scaled by width/slot thickness (plane strain, the FEE's setting). The blade is a plate
+    at rake angle beta from the horizontal (its face towards the travel direction +x, top
+    leaning back), its tip `depth` below the bed surface. It starts embedded (the bed above
+    the cut only ahead of its face), the bed settles against it, then it travels `travel`
+    (default 2*depth); the steady forces are the means over the second half of the travel,
+    after the first failure wedge has formed and before the material heaped ahead of the
+    blade adds a surcharge the FEE (q = 0) does not count (the full history is returned).
+    Soil-tool friction delta = atan(tool_friction). The FEE is evaluated at the settled cut
+    depth (`cut_depth_m`).
+
+    Returns `horizontal_force_n` (resisting travel), `vertical_force_n` (downwards positive),
+    `fee_horizontal_force_n`, `fee_vertical_force_n` (the earthmoving equation for the same
+    case, no adhesion, no surcharge) and the force history.
+    """
+    for name, v in (("width", width), ("depth", depth), ("speed", speed)):
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"blade_cutting: '{name}' must be finite and > 0, got {v}")
+    if not 20.0 <= rake_deg <= 90.0:
+        raise ValueError(f"blade_cutting: rake_deg must be in [20, 90], got {rake_deg}")
+    s = _probe_dx(preset, dx)
+    travel = 2.0 * depth if travel is None else float(travel)
+    D = max(2.5 * depth, depth + 4 * s) if bed_depth is None else float(bed_depth)
+    beta = math.radians(rake_deg)
+    th = 2 * s
+    # The blade starts embedded: the layer below the cut runs under and behind it, the layer
+    # above the cut only ahead of its face. Behind the blade the lower layer's open end is
+    # far enough from x_min that its slumping front stays inside the domain.
+    h_low = D - depth
+    x_blade = 3.0 * h_low + 8 * s
+    ahead = 4.0 * depth + travel + 4 * s       # room for the failure wedge at the end of travel
+    length = x_blade + ahead
+    x0 = 2 * s
+    solver = _slab_world(length, D + 3 * depth + 4 * s, th, dx, preset, friction_deg, cohesion_pa, density,
+                         floor_friction=0.8, max_particles=_cap(length, D, th, s),
+                         tool={"friction": float(tool_friction), "penetration_force_scaling": 1.0})
+    # the soil sees the tool surface offset by the contact margin: put the effective tip at depth d
+    tip0 = np.array([x_blade, 0.0, h_low + solver.tool_margin])
+    u = np.array([-math.cos(beta), 0.0, math.sin(beta)])   # along the blade, tip -> top (up and back)
+    n = np.array([math.sin(beta), 0.0, math.cos(beta)])    # face normal, towards the soil ahead
+    x = _lattice(solver, (x0 + 3.0 * h_low, -th / 2, 0.0), (length, th / 2, D))
+    keep = (x[:, 2] <= h_low) | ((x - tip0) @ n >= 0.5 * s)
+    solver.set_particles(0, x[keep])
+    L_b = (D - h_low + 2.5 * depth) / math.sin(beta)       # reaches well above the surface
+    tb = 0.5 * s
+    center_local = 0.5 * L_b * u - 0.5 * tb * n            # the face plane passes through the tip
+    Rm = np.column_stack([u, [0.0, -1.0, 0.0], n])         # part axes: x -> u, y -> -y, z -> n (right-handed)
+    part = BoxPart(center=tuple(center_local), half_extents=(0.5 * L_b, 0.5 * th + s, 0.5 * tb),
+                   quat=_quat_from_matrix(Rm), name="blade")
+    solver.set_tool_geometry(ToolGeometry(parts=(part,)))
+    ident = (0.0, 0.0, 0.0, 1.0)
+    solver.set_tool_state(tip0, ident, np.zeros(3), np.zeros(3), env=0)
+    _settle(solver, 3.0, damping=5.0, t_min=0.8)
+    _settle(solver, 0.6, t_min=0.3)
+    dd = solver.export(0)
+    ahead_sel = dd["x"][:, 0] > x_blade + 2 * depth
+    surf = float(np.quantile(dd["x"][ahead_sel, 2], 0.999)) + 0.5 * solver.p_spacing[2]
+    depth_eff = surf - (tip0[2] - solver.tool_margin)
+    v = np.array([speed, 0.0, 0.0])
+    chunk = 0.05
+    steps = int(math.ceil(travel / speed / chunk))
+    hist_x, hist_f = [], []
+    for k in range(steps):
+        solver.set_tool_state(tip0 + v * (k * chunk), ident, v, np.zeros(3), env=0)
+        r = solver.step(chunk)
+        hist_x.append((k + 0.5) * chunk * speed)
+        hist_f.append(r.force[0].copy())
+    hist_x, hist_f = np.asarray(hist_x), np.asarray(hist_f)
+    scale = width / th
+    steady = hist_x > 0.5 * travel
+    fh = float(-hist_f[steady, 0].mean() * scale)
+    fv = float(-hist_f[steady, 2].mean() * scale)
+    ref = fee(width, depth_eff, rake_deg, friction_deg, density, cohesion_pa=cohesion_pa,
+              tool_friction_deg=math.degrees(math.atan(tool_friction)))
+    return {"horizontal_force_n": fh, "vertical_force_n": fv, "fee_horizontal_force_n": ref.horizontal_force_n,
+            "fee_vertical_force_n": ref.vertical_force_n, "ratio_horizontal": fh / ref.horizontal_force_n,
+            "cut_depth_m": depth_eff, "travel_m": hist_x, "force_history_n": -hist_f * scale, "dx": solver.dx,
+            "inertia_fraction": density * speed ** 2 * depth * width / max(ref.horizontal_force_n, 1e-9)}
+
+
+# ------------------------------------------------------------------------- internals
+def _probe_dx(preset: str, dx: float | None) -> float:
+    if dx is not None:
+        if not (math.isfinite(dx) and dx > 0):
+            raise ValueError(f"dx must be finite and > 0, got {dx}")
+        return float(dx)
+    return float(load_soil_config(preset=preset).resolution.dx)
+
+
+def _cap(length: float, height: float, thickness: float, s: float) -> int:
+    """Particle capacity for a block (with generous slack), ppc up to 2^3."""
+    cells = (length / s + 2) * (height / s + 2) * (thickness / s + 2)
+    return int(cells * 8 * 1.2) + 1000
+
+
+def _quat_from_matrix(R: np.ndarray) -> tuple:
+    from scipy.spatial.transform import Rotation
+    return tuple(Rotation.from_matrix(R).as_quat())
