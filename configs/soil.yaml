@@ -25,5 +25,7 @@ pile:
 presets:
   train:                     # about the paper's 0.32 m AGX terrain grid
     resolution: {dx: 0.32, ppc: [2, 2, 2], cfl: 0.4, max_dt: 5.0e-3}
+  train_fast:                # train grid with half the particles (4 per cell, tetrahedral pattern)
+    resolution: {dx: 0.32, ppc: [2, 2, 2], lattice: checkerboard, cfl: 0.4, max_dt: 5.0e-3}
   fidelity:
     resolution: {dx: 0.10, ppc: [2, 2, 2], cfl: 0.4, max_dt: 2.0e-3}

@@ -29,7 +29,7 @@ def run(preset: str = "train", seconds: float = 2.0, speed: float = 1.6, n_envs:
     t_setup = time.time()
     cfg = load_soil_config(preset=preset, overrides={"sleep": {"enabled": bool(sleep)}})
     mp = int(1.15 * cfg.pile.mass / (cfg.material.density - cfg.material.density_spread) /
-             (cfg.resolution.dx ** 3 / np.prod(cfg.resolution.ppc)))
+             (cfg.resolution.dx ** 3 / cfg.resolution.particles_per_cell))
     s = MPMSolver(n_envs, mp, cfg)
     for e in range(n_envs):
         piles.default_pile(s, e, shape)
@@ -72,7 +72,7 @@ def run(preset: str = "train", seconds: float = 2.0, speed: float = 1.6, n_envs:
         "cpu_utilisation": round(cpu / wall, 2), "tool_speed": speed,
         "threads": rt["threads"], "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
         "setup_s": round(setup_s, 2), "sleeping": bool(sleep), "dx": cfg.resolution.dx,
-        "ppc": list(cfg.resolution.ppc), "bucket_mass_kg": round(m_in, 1),
+        "ppc": list(cfg.resolution.ppc), "lattice": cfg.resolution.lattice, "bucket_mass_kg": round(m_in, 1),
         "mean_force_last_0.5s_N": [round(float(v), 1) for v in forces[-int(0.5 / control_dt):].mean(axis=0)],
         "cpu_count": os.cpu_count(), "load_avg_1min": round(os.getloadavg()[0], 2),
     }
@@ -80,7 +80,7 @@ def run(preset: str = "train", seconds: float = 2.0, speed: float = 1.6, n_envs:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="lhd bench soil", description=__doc__.splitlines()[0])
-    ap.add_argument("--preset", default="train", choices=["train", "fidelity"])
+    ap.add_argument("--preset", default="train", choices=["train", "train_fast", "fidelity"])
     ap.add_argument("--seconds", type=float, default=2.0, help="simulated seconds of digging")
     ap.add_argument("--speed", type=float, default=1.6, help="tool speed, m/s")
     ap.add_argument("--envs", type=int, default=1)

@@ -71,14 +71,23 @@ class MaterialConfig:
 class ResolutionConfig:
     dx: float = 0.32                     # m, grid spacing (paper's AGX terrain grid: 0.32 m)
     ppc: list[int] = field(default_factory=lambda: [2, 2, 2])  # particles per cell per axis (x, y, z)
+    # "full": the ppc lattice; "checkerboard": every other point of it (i+j+k even), half the
+    # particles with the same per-axis coverage (2x2x2 -> 4 per cell, tetrahedral pattern)
+    lattice: str = "full"
     cfl: float = 0.4                     # dt = cfl * dx / (c_p + |v|max)
     max_dt: float = 5e-3                 # s, upper bound on the substep
+
+    @property
+    def particles_per_cell(self) -> float:
+        n = self.ppc[0] * self.ppc[1] * self.ppc[2]
+        return n / 2.0 if self.lattice == "checkerboard" else float(n)
 
     def __post_init__(self) -> None:
         check_finite(self)
         require(0.02 <= self.dx <= 1.0, f"resolution 'dx' must be in [0.02, 1.0] m, got {self.dx}")
         require(len(self.ppc) == 3 and all(1 <= int(n) <= 4 for n in self.ppc),
                 f"resolution 'ppc' needs 3 integers in [1, 4], got {self.ppc}")
+        require(self.lattice in ("full", "checkerboard"), f"resolution 'lattice' must be 'full' or 'checkerboard', got '{self.lattice}'")
         require(0 < self.cfl <= 0.9, f"resolution 'cfl' must be in (0, 0.9], got {self.cfl}")
         require(self.max_dt > 0, f"resolution 'max_dt' must be > 0, got {self.max_dt}")
 

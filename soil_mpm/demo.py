@@ -55,7 +55,7 @@ def render_png(points: np.ndarray, colors: np.ndarray, boxes: list, path: Path, 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="lhd demo", description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="out/demo", help="output folder")
-    ap.add_argument("--preset", default="train", choices=["train", "fidelity"])
+    ap.add_argument("--preset", default="train", choices=["train", "train_fast", "fidelity"])
     ap.add_argument("--shape", default="convex", choices=["convex", "concave", "left_skewed", "right_skewed"])
     ap.add_argument("--push", type=float, default=2.0, help="seconds of pushing at --speed")
     ap.add_argument("--speed", type=float, default=1.6)
@@ -70,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     from lhd_common.geometry import quat_to_matrix
     cfg = load_soil_config(preset=a.preset)
     mp = int(1.15 * cfg.pile.mass / (cfg.material.density - cfg.material.density_spread) /
-             (cfg.resolution.dx ** 3 / np.prod(cfg.resolution.ppc)))
+             (cfg.resolution.dx ** 3 / cfg.resolution.particles_per_cell))
     s = MPMSolver(1, mp, cfg)
     print(f"[demo] settling/loading the default {a.shape} pile ({cfg.pile.mass / 1e3:.0f} t, dx {cfg.resolution.dx} m)...", flush=True)
     meta = piles.default_pile(s, 0, a.shape)

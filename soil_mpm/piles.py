@@ -57,6 +57,9 @@ def _lattice(solver, rng) -> np.ndarray:
     ys = np.arange(-d.half_width + sp[1] / 2, d.half_width - 0.25 * sp[1], sp[1])
     zs = np.arange(sp[2] / 2, d.height, sp[2])
     g = np.stack(np.meshgrid(xs, ys, zs, indexing="ij"), axis=-1).reshape(-1, 3)
+    if solver.lattice == "checkerboard":
+        ijk = np.stack(np.meshgrid(np.arange(len(xs)), np.arange(len(ys)), np.arange(len(zs)), indexing="ij"), axis=-1).reshape(-1, 3)
+        g = g[ijk.sum(axis=1) % 2 == 0]
     g += (rng.random(g.shape) - 0.5) * 0.5 * sp  # +-1/4 spacing jitter
     return g
 
@@ -132,7 +135,7 @@ def save_pile(solver, env: int, path, shape: str, generation: int = 0, seed: int
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     meta = {"format": FORMAT_VERSION, "shape": shape, "generation": int(generation), "seed": int(seed),
-            "density": float(solver.rho[env]), "dx": solver.dx, "ppc": list(solver.ppc),
+            "density": float(solver.rho[env]), "dx": solver.dx, "ppc": list(solver.ppc), "lattice": solver.lattice,
             "p_vol": solver.p_vol, "mass": solver.total_mass(env), "n": solver.particle_count(env),
             "drift": asdict(solver.drift), "x_min": solver.x_min, "time": solver.time}
     if extra:
@@ -156,7 +159,7 @@ def load_pile(solver, env: int, path, density: float | None = None) -> dict:
         arrs = {k: z[k] for k in ("x", "v", "stress", "C", "J", "state")}
     if meta.get("format") != FORMAT_VERSION:
         raise ValueError(f"{path}: pile format {meta.get('format')} != {FORMAT_VERSION}")
-    if abs(meta["dx"] - solver.dx) > 1e-9 or list(meta["ppc"]) != list(solver.ppc):
+    if abs(meta["dx"] - solver.dx) > 1e-9 or list(meta["ppc"]) != list(solver.ppc) or meta.get("lattice", "full") != solver.lattice:
         raise ValueError(f"{path}: pile saved at dx={meta['dx']}, ppc={meta['ppc']}; solver has dx={solver.dx}, ppc={solver.ppc}")
     if meta["drift"] != asdict(solver.drift):
         raise ValueError(f"{path}: pile saved for another drift geometry")

@@ -85,7 +85,8 @@ class MPMSolver:
         ppc = [int(n) for n in c.resolution.ppc]
         self.ppc = ppc
         self.p_spacing = np.array([self.dx / n for n in ppc])
-        self.p_vol = float(self.dx ** 3 / (ppc[0] * ppc[1] * ppc[2]))
+        self.lattice = c.resolution.lattice
+        self.p_vol = float(self.dx ** 3 / c.resolution.particles_per_cell)
         if not (d.pile_start_x - 1.0 >= c.domain.x_min >= 0.0):
             if not (0.0 <= c.domain.x_min < d.length - 4 * self.dx):
                 raise ValueError(f"domain x_min={c.domain.x_min} must lie in [0, drift.length - 4 dx)")
@@ -316,6 +317,30 @@ class MPMSolver:
         vs = self.v_slice.to_numpy()
         vs[env] = 0
         self.v_slice.from_numpy(vs)
+
+    def lattice_points(self, lo, hi, rng: np.random.Generator | None = None, jitter: float = 0.0) -> np.ndarray:
+        """Particle positions filling the box [lo, hi] on this solver's particle lattice
+        (spacing dx/ppc aligned with the grid; every other point when resolution.lattice is
+        "checkerboard"), so that each particle's volume is p_vol. jitter: uniform random
+        offset as a fraction of the spacing (needs rng)."""
+        sp = self.p_spacing
+        axes, idx = [], []
+        for a in range(3):
+            o = self.origin[a]
+            k0 = math.ceil((lo[a] - o) / sp[a] - 0.5 + 1e-9)
+            k1 = math.floor((hi[a] - o) / sp[a] - 0.5 - 1e-9)
+            k = np.arange(k0, k1 + 1)
+            idx.append(k)
+            axes.append(o + (k + 0.5) * sp[a])
+        g = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        if self.lattice == "checkerboard":
+            K = np.stack(np.meshgrid(*idx, indexing="ij"), axis=-1).reshape(-1, 3)
+            g = g[K.sum(axis=1) % 2 == 0]
+        if jitter:
+            if rng is None:
+                raise ValueError("lattice_points: jitter needs an rng")
+            g = g + (rng.random(g.shape) - 0.5) * jitter * sp
+        return g
 
     def inside_domain(self, x: np.ndarray) -> np.ndarray:
         """Boolean mask: points inside the soil domain (the drift volume with x >= x_min)."""
