@@ -239,3 +239,30 @@ def test_pile_generate_save_load_roundtrip(fresh, tmp_path):
     assert s.total_mass(1) == pytest.approx(s.total_mass(0))
     piles.load_pile(s, 1, path, density=2600.0)
     assert np.allclose(piles.pile_state(s, 1)["stress"], before["stress"] * 2600 / 2800, rtol=1e-5, atol=1e-3)
+
+
+def test_sleepers_wake_when_their_support_is_removed(fresh, block):
+    """A settled, sleeping bed is undercut (particles removed explicitly): the unsupported
+    material above the cavity must wake and fall, not float (sleeping ON)."""
+    s = fresh
+    s.set_material(0, cohesion=0.0, friction_angle_deg=30.0)
+    s.set_particles(0, block(s, (2.0, -1.4, 0.0), (4.0, 1.4, 0.6)))
+    for _ in range(12):
+        s.step(0.05, damping=4.0)
+    s.sleep_all(0)
+    d = s.export(0)
+    x = d["x"]
+    cavity = (x[:, 0] < 2.8) & (x[:, 2] < 0.3)
+    removed = s.remove_particles(0, cavity)
+    assert removed == pytest.approx(cavity.sum() * s.particle_mass(0))
+    assert s.removed_mass[0] == pytest.approx(removed)
+    keep = x[~cavity]
+    above = (keep[:, 0] < 2.6) & (keep[:, 2] > 0.3)
+    assert above.sum() > 50
+    assert s.active_count(0) == 0
+    for _ in range(10):
+        s.step(0.05)
+    x1 = s.export(0)["x"]
+    drop = keep[above, 2] - x1[above, 2]
+    print(f"undercut: {above.sum()} particles above the cavity fell {drop.mean() * 100:.1f} cm on average")
+    assert drop.mean() > 0.08, "unsupported sleepers must fall"
