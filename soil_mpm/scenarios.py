@@ -13,6 +13,13 @@ boundary code (Coulomb floor, frictionless walls here, the end wall at x = lengt
 Material always starts stress-free and is brought to rest by the solver itself (with a
 grid damping phase where stated); no stress state is prescribed.
 
+Known numerical artefact (measured, see docs/soil_mpm.md): a cohesionless (c = 0) bed
+settling from a stress-free lattice compacts by up to ~10 % in height within its first
+0.25 s while the particles' J rises (particles at the Mohr-Coulomb apex carry no stress and
+the grid cannot resolve their sub-cell packing); with the paper's c = 6 kPa it is ~3 %. The
+scenarios therefore measure geometry after settling (e.g. `cut_depth_m` of the blade) rather
+than assuming the initial one.
+
 Units SI; `preset` picks the resolution of `configs/soil.yaml` ("train" 0.32 m, "fidelity"
 0.1 m) unless `dx` is given explicitly.
 """
@@ -56,17 +63,8 @@ def _slab_world(length: float, height: float, thickness: float, dx: float | None
 
 
 def _lattice(solver: MPMSolver, lo, hi) -> np.ndarray:
-    """Particle positions filling the box [lo, hi] on the solver's particle lattice
-    (ppc per axis, spacing dx/ppc, aligned to the grid so cells hold ppc^3 particles)."""
-    sp = solver.p_spacing
-    axes = []
-    for a in range(3):
-        o = solver.origin[a]
-        k0 = math.ceil((lo[a] - o) / sp[a] - 0.5 + 1e-9)
-        k1 = math.floor((hi[a] - o) / sp[a] - 0.5 - 1e-9)
-        axes.append(o + (np.arange(k0, k1 + 1) + 0.5) * sp[a])
-    X, Y, Z = np.meshgrid(*axes, indexing="ij")
-    return np.column_stack([X.ravel(), Y.ravel(), Z.ravel()])
+    """Particle positions filling the box [lo, hi] on the solver's own particle lattice."""
+    return solver.lattice_points(lo, hi)
 
 
 def _surface_profile(x: np.ndarray, z: np.ndarray, bins: np.ndarray, top: float) -> np.ndarray:
