@@ -448,10 +448,7 @@ class MPMSolver:
         self._substep_count += 1
         k = self._substep_count
         check = self.sleep_on and (k % self.check_every == 0)
-        self.k_p2g(dt)
-        self.k_grid(dt, damping, 1 if check else 0)
-        self.k_tool_reduce(dt)
-        self.k_g2p(dt, 1 if self.sleep_on else 0, self._nmax)
+        self.k_substep(dt, damping, 1 if check else 0, 1 if self.sleep_on else 0, self._nmax)
         if check:
             self.k_sleep_manage()
         if self.sleep_on and k % self.rebuild_every == 0:
@@ -663,6 +660,10 @@ class MPMSolver:
 
     @ti.kernel
     def k_bin(self):
+        self._f_bin()
+
+    @ti.func
+    def _f_bin(self):
         """Bin active particles by x-slab (SLAB cells wide), serially per environment so the
         order inside a slab is the particle order (deterministic)."""
         ti.loop_config(block_dim=1)
@@ -688,6 +689,10 @@ class MPMSolver:
 
     @ti.kernel
     def k_p2g_color(self, dt: ti.f32, color: ti.i32):
+        self._f_p2g_color(dt, color)
+
+    @ti.func
+    def _f_p2g_color(self, dt, color):
         """Scatter the slabs of one colour (even or odd) in parallel: a particle in slab s
         touches nodes of slabs s and s+1 only, so slabs two apart never share a node."""
         ti.loop_config(block_dim=1)
@@ -698,6 +703,18 @@ class MPMSolver:
                 st = self.slab_start[e, sl]
                 for t in range(self.slab_count[e, sl]):
                     self._scatter(e, self.plist[e, st + t], dt, pm)
+
+    @ti.kernel
+    def k_substep(self, dt: ti.f32, damping: ti.f32, full: ti.i32, sleep_on: ti.i32, nmax: ti.i32):
+        """One substep in one launch: bin, scatter (two colours), grid update with tool and
+        boundaries, tool reduction and kinematics, gather and stress update. The phases are
+        top-level loops, which Taichi runs one after the other."""
+        self._f_bin()
+        self._f_p2g_color(dt, 0)
+        self._f_p2g_color(dt, 1)
+        self._f_grid(dt, damping, full)
+        self._f_tool_reduce(dt)
+        self._f_g2p(dt, sleep_on, nmax)
 
     def k_p2g(self, dt: float) -> None:
         """Particle-to-grid transfer of the active particles (no float atomics)."""
@@ -720,6 +737,10 @@ class MPMSolver:
 
     @ti.kernel
     def k_grid(self, dt: ti.f32, damping: ti.f32, full: ti.i32):
+        self._f_grid(dt, damping, full)
+
+    @ti.func
+    def _f_grid(self, dt, damping, full):
         for e, i in ti.ndrange(self.E, self.NX):
             fsum = ti.Vector([0.0, 0.0, 0.0])
             tsum = ti.Vector([0.0, 0.0, 0.0])
@@ -800,6 +821,10 @@ class MPMSolver:
 
     @ti.kernel
     def k_tool_reduce(self, dt: ti.f32):
+        self._f_tool_reduce(dt)
+
+    @ti.func
+    def _f_tool_reduce(self, dt):
         for e in range(self.E):
             if self.tool_on[e]:
                 fs = ti.Vector([0.0, 0.0, 0.0], ti.f64)
@@ -1064,6 +1089,10 @@ class MPMSolver:
 
     @ti.kernel
     def k_g2p(self, dt: ti.f32, sleep_on: ti.i32, nmax: ti.i32):
+        self._f_g2p(dt, sleep_on, nmax)
+
+    @ti.func
+    def _f_g2p(self, dt, sleep_on, nmax):
         for e, p in ti.ndrange(self.E, nmax):
             if p < self.n_part[e] and self.state[e, p] <= WANT_SLEEP:
                 xp = self.x[e, p]
