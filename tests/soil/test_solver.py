@@ -266,3 +266,64 @@ def test_sleepers_wake_when_their_support_is_removed(fresh, block):
     drop = keep[above, 2] - x1[above, 2]
     print(f"undercut: {above.sum()} particles above the cavity fell {drop.mean() * 100:.1f} cm on average")
     assert drop.mean() > 0.08, "unsupported sleepers must fall"
+
+
+def test_mohr_coulomb_return_mapping_lands_on_the_yield_surface(solver):
+    """The closed-form principal-stress return: yielding trial states end on the MC surface
+    (f = 0), ordered, no higher than the apex; with psi = 0 the mean stress changes only
+    through the elastic coupling (plastic volume change zero); elastic states are untouched."""
+    import taichi as ti
+    s = solver
+    N = 4000
+    rng = np.random.default_rng(7)
+    M = rng.normal(size=(N, 3, 3)) * 2e4
+    M = 0.5 * (M + M.transpose(0, 2, 1)) - 1e4 * np.eye(3)
+    A = ti.Matrix.field(3, 3, ti.f32, shape=N)
+    out = ti.Vector.field(3, ti.f32, shape=N)
+    ev_f = ti.Vector.field(3, ti.f32, shape=N)
+    A.from_numpy(M.astype(np.float32))
+    lam, G, phi, c = 1.7e6, 1.15e6, math.radians(50.0), 6e3
+
+    @ti.kernel
+    def run():
+        for i in range(N):
+            ev = s._eigvals(A[i])
+            ev_f[i] = ev
+            out[i] = s._mc_return(ev, lam, G, ti.sin(phi), 0.0, c)
+
+    run()
+    ev = ev_f.to_numpy().astype(float)
+    assert np.allclose(ev, np.sort(np.linalg.eigvalsh(M), axis=1)[:, ::-1], atol=2.0)
+    o = out.to_numpy().astype(float)
+    k = (1 + math.sin(phi)) / (1 - math.sin(phi))
+    f_trial = k * ev[:, 0] - ev[:, 2] - 2 * c * math.sqrt(k)
+    f_out = k * o[:, 0] - o[:, 2] - 2 * c * math.sqrt(k)
+    yielding = f_trial > 0
+    assert 100 < yielding.sum() < N
+    assert np.abs(f_out[yielding]).max() < 1e-4 * np.abs(o).max() + 1.0
+    assert np.all(np.diff(o[yielding], axis=1) <= 1e-2 * np.abs(o[yielding]).max(axis=1, keepdims=True))
+    assert np.all(o.max(axis=1) <= c / math.tan(phi) + 1.0)
+    assert np.array_equal(o[~yielding], ev[~yielding])
+    # plane returns (not edge/apex) with psi = 0: the plastic strain is deviatoric,
+    # so the mean stress is unchanged
+    plane = yielding & (np.abs(o[:, 0] - o[:, 1]) > 100) & (np.abs(o[:, 1] - o[:, 2]) > 100)
+    assert plane.sum() > 50
+    assert np.allclose(o[plane].sum(axis=1), ev[plane].sum(axis=1), rtol=1e-4, atol=5.0)
+
+
+def test_drucker_prager_option_and_tension_cutoff_run(fresh, block):
+    s = fresh
+    x = block(s, (2.6, -0.8, 0.0), (3.6, 0.8, 1.2))
+    s.set_material(0, model="drucker_prager", cohesion=2e3, friction_angle_deg=35.0)
+    s.set_material(1, cohesion=6e3, tension_cutoff=1e3)
+    s.set_particles(0, x)
+    s.set_particles(1, x)
+    z0 = x[:, 2].max()
+    for _ in range(8):
+        s.step(0.05)
+    for e in (0, 1):
+        d = s.export(e)
+        assert np.all(np.isfinite(d["stress"]))
+        assert d["x"][:, 2].max() < z0 + 0.05
+    st = s.export(1)["stress"]
+    assert np.linalg.eigvalsh(st).max() <= 1e3 + 1.0, "principal stress above the tension cut-off"
