@@ -543,6 +543,12 @@ class MPMSolver:
         x = self.export(env)["x"]
         return float(inside_hull(x, hull_points_world).sum()) * self.particle_mass(env)
 
+    def remove_in_hull(self, env: int, hull_points_world: np.ndarray) -> float:
+        """Explicitly remove env's particles inside the convex hull (e.g. the load of a bucket
+        that is about to leave the soil domain); returns the removed mass, kg."""
+        from .measure import inside_hull
+        return self.remove_particles(env, inside_hull(self.export(env)["x"], hull_points_world))
+
     def heightmap(self, env: int, x_range=None, y_range=None, res: float | None = None):
         """Surface height on a grid (default: the domain at cell size dx):
         (h (nx, ny), x_centers, y_centers); empty cells are 0 (the floor)."""

@@ -121,6 +121,10 @@ def test_bucket_pushed_into_bed_meets_resistance_and_wakes_soil(fresh, block):
     m_in = s.mass_in_hull(0, hull_world(b, pos, q))
     assert m_in > 50.0
     assert s.total_mass(0) == len(x) * s.particle_mass(0)
+    # emptying the bucket explicitly
+    removed = s.remove_in_hull(0, hull_world(b, pos, q))
+    assert removed == pytest.approx(m_in)
+    assert s.total_mass(0) + s.removed_mass[0] == pytest.approx(len(x) * s.particle_mass(0))
 
 
 def test_nan_raises_clear_error_naming_env(fresh, block):
