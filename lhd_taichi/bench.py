@@ -134,6 +134,7 @@ def run_alc_loadings(cfg, alc_cfg, piles=("convex", "concave", "left_skewed", "r
             rec = {k2: info[k2] for k2 in ("mass", "duration", "energy", "position_error", "failure", "fill_fraction",
                                             "flatness", "pile_shape", "loading_index")}
             rec["target_y"] = y
+            rec["soil_error"] = "soil_error" in info
             recs.append(rec)
             bar.update(1)
             bar.set_postfix(mass_t=f"{rec['mass'] / 1e3:.1f}", dur_s=f"{rec['duration']:.1f}")
@@ -155,7 +156,7 @@ def summarize(recs: list[dict]) -> dict:
         return [round(float(np.mean(x)), 3), round(float(np.std(x)), 3)] if len(x) else [None, None]
     return {"loadings": len(recs), "mass_t": ms(m), "productivity_t_per_s": ms(prod), "energy_MJ": ms(e),
             "position_error_m": ms(pe), "duration_s": ms(d), "failure_rate": round(float(f.mean()), 3) if len(f) else None,
-            "mass_completed_t": ms(m[~f])}
+            "mass_completed_t": ms(m[~f]), "soil_errors": int(sum(bool(r.get("soil_error")) for r in recs))}
 
 
 def main_alc(argv: list[str]) -> int:

@@ -223,8 +223,9 @@ class LoadingCore:
         self.l_prev = l_t
         step_energy = float(sum(m.work.values()))
         self.energy += step_energy
-        terminated = bool(end_state)
-        truncated = bool(not terminated and self.step_count >= cfg.max_steps)
+        soil_error = getattr(self.world, "soil_error", [None] * (self.i + 1))[self.i]
+        terminated = bool(end_state) and soil_error is None
+        truncated = bool(not terminated and (self.step_count >= cfg.max_steps or soil_error is not None))
         info: dict[str, Any] = dict(terms)
         info.update({"fill_fraction": l_t, "loaded_mass": m.loaded_mass, "wall_contact": bool(m.wall_contact),
                      "wheel_spin": bool(m.wheel_spin), "end_state": bool(end_state), "time": m.t,
@@ -233,7 +234,14 @@ class LoadingCore:
                      "work_engine": m.work["engine"]})
         if terminated or truncated:
             info.update(self.loading_summary(m, failure=truncated))
-            self.finish_loading()
+            if soil_error is not None:
+                # the soil solver failed (NaN or escaped particles, frozen by the solver): the
+                # loading is a failure and the next reset builds a new pile
+                info["soil_error"] = soil_error
+                self.pile_loaded = False
+                self.episode_open = False
+            else:
+                self.finish_loading()
         return float(terms["reward"]), terminated, truncated, info
 
     def loading_summary(self, m: Measurements, failure: bool) -> dict[str, Any]:

@@ -47,6 +47,7 @@ from .measurements import Measurements
 
 CACHE_DIR = Path(os.environ.get("LHD_CACHE_DIR", Path(__file__).resolve().parent.parent / ".cache" / "piles"))
 HEIGHTMAP_DX = 0.32  # m, column size of the surface heightmap (the paper's terrain grid)
+SoilSimulationError = RuntimeError  # replaced by soil_mpm's class when a world is built
 
 
 def hull_halfspaces(points: np.ndarray) -> np.ndarray:
@@ -80,13 +81,29 @@ def pile_surface(shape: str, xs: np.ndarray, ys: np.ndarray, crest: float, drift
     return np.clip(np.minimum(face, H[None, :]), 0.0, None)
 
 
+def pile_surface_at(shape, x, y, crest, drift, toe_x, face_slope_deg, relief):
+    """`pile_surface` at scattered points (x, y)."""
+    hw = drift.half_width
+    u = np.clip(np.asarray(y, float) / hw, -1, 1)
+    f = {"convex": 1.0 - relief * u ** 2, "concave": 1.0 - relief * (1.0 - u ** 2),
+         "left_skewed": 1.0 - 0.5 * relief * (1.0 - u), "right_skewed": 1.0 - 0.5 * relief * (1.0 + u)}
+    if shape not in f:
+        raise ValueError(f"unknown pile shape '{shape}'")
+    face = math.tan(math.radians(face_slope_deg)) * (np.asarray(x, float) - toe_x)
+    return np.clip(np.minimum(face, crest * f[shape]), 0.0, None)
+
+
 class CoupledWorld:
     """N coupled environments; implements the world protocol of `lhd_taichi.core`."""
 
     def __init__(self, cfg: EnvConfig, n_envs: int = 1, seed: int | None = None):
         from soil_mpm.config import load_soil_config
+        global SoilSimulationError
         from soil_mpm.solver import MPMSolver
+        from soil_mpm.solver import SoilSimulationError as _soil_error
         from vehicle.loader import Loader
+
+        SoilSimulationError = _soil_error
 
         if n_envs < 1:
             raise ValueError(f"CoupledWorld needs n_envs >= 1, got {n_envs}")
@@ -103,8 +120,9 @@ class CoupledWorld:
                                [h.lift.v_retract, h.tilt.v_retract, h.steer.v_retract]])
         self.soil_cfg = load_soil_config(preset=cfg.preset, overrides=cfg.soil_overrides or None)
         self._pile_cfg = self.soil_cfg.pile
-        spacing = self.soil_cfg.resolution.dx / np.asarray(self.soil_cfg.resolution.ppc, float)
-        p_vol = float(np.prod(spacing))
+        rc = self.soil_cfg.resolution
+        ppc_total = getattr(rc, "particles_per_cell", None) or float(np.prod(rc.ppc))
+        p_vol = rc.dx ** 3 / ppc_total
         n_nominal = self._pile_cfg.mass / self.soil_cfg.material.density / p_vol
         max_p = self.soil_cfg.domain.max_particles or int(n_nominal * 1.25) + 1000
         self.soil = MPMSolver(n_envs=self.n_envs, max_particles=max_p, cfg=self.soil_cfg, drift=self.drift)
@@ -116,6 +134,7 @@ class CoupledWorld:
         self._x_cache = None
         self._hm_cache: dict[int, Any] = {}
         self.last_substeps = 0
+        self.soil_error: list[str | None] = [None] * self.n_envs  # set when the soil failed in an env
         self.n_hx = int(math.ceil((self.drift.length - self.soil.x_min) / HEIGHTMAP_DX))
         self.n_hy = int(math.ceil(self.drift.width / HEIGHTMAP_DX))
         self.hx0 = self.drift.length - self.n_hx * HEIGHTMAP_DX
@@ -129,7 +148,7 @@ class CoupledWorld:
 
     def _pile_key(self, shape: str) -> str:
         rc, mc, pc = self.soil_cfg.resolution, self.soil_cfg.material, self._pile_cfg
-        desc = json.dumps({"v": 3, "shape": shape, "dx": rc.dx, "ppc": list(rc.ppc), "E": mc.youngs_modulus,
+        desc = json.dumps({"v": 4, "lattice": str(getattr(rc, "lattice", "full")), "shape": shape, "dx": rc.dx, "ppc": list(rc.ppc), "E": mc.youngs_modulus,
                            "nu": mc.poisson_ratio, "phi": mc.friction_angle_deg, "c": mc.cohesion,
                            "rho": mc.density, "model": mc.model, "mass": pc.mass, "slope": pc.face_slope_deg,
                            "relief": pc.lateral_relief, "settle": [pc.settle_time, pc.settle_damping, pc.rest_time],
@@ -140,37 +159,24 @@ class CoupledWorld:
         return f"{self.cfg.preset}_{shape}_{hashlib.sha1(desc.encode()).hexdigest()[:10]}"
 
     def initial_pile_particles(self, shape: str) -> np.ndarray:
-        """Particle positions of an unsettled initial pile of `shape` (on the solver's lattice)."""
+        """Particle positions of an unsettled initial pile of `shape` on the solver's lattice
+        (`MPMSolver.lattice_points`), the crest height bisected for the pile mass."""
         d, pc = self.drift, self._pile_cfg
-        sp = self.p_spacing
-        dx = self.soil.dx
-        ox, oy, oz = self.soil.origin
-        # lattice aligned with the grid: ppc particles per cell per axis, at the sub-cell centres
-        def axis(lo, hi, o, s):
-            k0 = math.ceil((lo - o) / s - 0.5)
-            k1 = math.floor((hi - o) / s - 0.5)
-            return o + (np.arange(k0, k1 + 1) + 0.5) * s
         toe = self._toe_x()
-        xs = axis(toe, d.length - 1e-6, ox, sp[0])
-        ys = axis(-d.half_width + 1e-6, d.half_width - 1e-6, oy, sp[1])
-        zs = axis(1e-6, d.height, oz, sp[2])
-        vol_target = pc.mass / self.soil_cfg.material.density
-        p_vol = float(np.prod(sp))
-        X, Y, ZZ = np.meshgrid(xs, ys, zs, indexing="ij")
-        inside = self.soil.inside_domain(np.stack([X.ravel(), Y.ravel(), ZZ.ravel()], 1)).reshape(X.shape)
+        g = self.soil.lattice_points((toe, -d.half_width, 0.0), (d.length, d.half_width, d.height))
+        g = g[self.soil.inside_domain(g)]
+        n_target = pc.mass / (self.soil_cfg.material.density * self.soil.p_vol)
 
-        def count(crest):
-            Z = pile_surface(shape, xs, ys, crest, d, toe, pc.face_slope_deg, pc.lateral_relief)
-            keep = (ZZ < Z[:, :, None]) & inside
-            return keep, int(keep.sum())
+        def keep(crest):
+            z = pile_surface_at(shape, g[:, 0], g[:, 1], crest, d, toe, pc.face_slope_deg, pc.lateral_relief)
+            return g[:, 2] < z
         lo, hi = 0.2, d.wall_height - 0.2
-        if count(hi)[1] * p_vol < vol_target:
+        if keep(hi).sum() < n_target:
             raise ValueError(f"pile mass {pc.mass} kg does not fit the drift with face slope {pc.face_slope_deg} deg")
-        for _ in range(30):  # bisection on the crest height for the target volume
+        for _ in range(30):  # bisection on the crest height for the target mass
             crest = 0.5 * (lo + hi)
-            lo, hi = (crest, hi) if count(crest)[1] * p_vol < vol_target else (lo, crest)
-        keep, _ = count(hi)
-        return np.stack([X[keep], Y[keep], ZZ[keep]], axis=1)
+            lo, hi = (crest, hi) if keep(crest).sum() < n_target else (lo, crest)
+        return g[keep(hi)]
 
     def _settled_pile(self, i: int, shape: str) -> dict:
         """A settled generation-0 pile of `shape` as a particle state.
@@ -227,6 +233,7 @@ class CoupledWorld:
         self.soil.set_particles(i, self._clamp_inside(st["x"]), st["v"], st["stress"], st["J"], st["C"], st["state"])
         self.soil.set_material(i, density=float(density), penetration_force_scaling=float(penetration_scaling))
         self.soil.reset_errors(i)
+        self.soil_error[i] = None
         self._reset_soil_history(i)
         self._invalidate()
 
@@ -325,9 +332,17 @@ class CoupledWorld:
                     if active[i]:
                         lv[i], av[i] = veh.bucket_velocity()
                 self.soil.set_tool_state(pos, quat, lv, av)
-                res = self.soil.step(cfg.physics_dt)
-                subs += res.substeps
-                force, torque = res.force, res.torque
+                try:
+                    res = self.soil.step(cfg.physics_dt)
+                    subs += res.substeps
+                    force, torque = res.force, res.torque
+                except SoilSimulationError as e:
+                    # the solver froze the failed particles of the env(s) it names; mark them and
+                    # carry on (their loading ends as a failure; the env rebuilds its pile)
+                    for j in self._failed_envs(e):
+                        self.soil_error[j] = str(e)
+                        self.soil.reset_errors(j)
+                    force = torque = np.zeros((self.n_envs, 3))
             else:
                 force = torque = np.zeros((self.n_envs, 3))
             for i in np.flatnonzero(active):
@@ -342,6 +357,12 @@ class CoupledWorld:
             self._soil_force[i] = fsum[i] / n_phys
             ev = self.vehicles[i].pop_control_step()
             self._m[i] = self._measure(i, ev)
+
+    def _failed_envs(self, err) -> list[int]:
+        nan = self.soil.err_nan.to_numpy() if hasattr(self.soil, "err_nan") else np.zeros(self.n_envs)
+        esc = self.soil.err_esc.to_numpy() if hasattr(self.soil, "err_esc") else np.zeros(self.n_envs)
+        envs = [j for j in range(self.n_envs) if nan[j] or esc[j]]
+        return envs or [int(getattr(err, "env", 0))]
 
     # ------------------------------------------------------------------ measurements
     def _invalidate(self):

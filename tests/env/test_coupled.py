@@ -16,7 +16,7 @@ CFG = load_env_config("env_test")
 @pytest.fixture(scope="module")
 def world():
     from lhd_taichi.world import CoupledWorld
-    w = CoupledWorld(CFG, n_envs=1)
+    w = CoupledWorld(CFG, n_envs=2)  # env 0 for the single-env tests; both for the batched one (last)
     yield w
     w.close()
 
@@ -143,3 +143,29 @@ def test_alc_loading_mass_and_end_info(env):
     # the next loading starts from the same pile with an empty bucket at the start pose
     obs, info2 = env.reset(options={"target_y": 0.0})
     assert info2["loading_index"] == 1 and env.measurements().loaded_mass == 0.0
+
+
+def test_batched_envs_share_one_world(world):
+    from lhd_taichi.vector import MuckingVectorEnv, RslRlVecEnv
+    cfg = load_env_config("env_test", {"max_duration": 0.5})
+    venv = MuckingVectorEnv(2, cfg, world=world, seed=11)
+    obs, info = venv.reset(seed=11, options={"target_y": 0.0, "pile_shape": "convex"})
+    assert obs["depth"].shape == (2, 1, 36, 64) and world.soil.particle_count(1) > 0
+    acts = np.array([[0.8, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]])
+    for k in range(8):
+        obs, r, te, tr, info = venv.step(acts)
+        assert all(np.all(np.isfinite(v)) for v in obs.values())
+    assert tr.all() and info["_final_obs"].all()  # 0.5 s = 8 steps: both loadings end, SAME_STEP reset
+    # the moving loader (env 0) went further than the idle one (env 1): the slots are independent
+    d = info["final_info"]["time"]
+    assert np.allclose(d, 0.5)
+    x0, x1 = world.vehicles[0].front_frame_pose()[0][0], world.vehicles[1].front_frame_pose()[0][0]
+    assert abs(x0 - x1) < 1e-6  # both were reset to the start pose by the autoreset
+    fo = info["final_obs"]
+    assert not np.array_equal(fo[0]["scalars"], fo[1]["scalars"])
+    rsl = RslRlVecEnv(venv)
+    td = rsl.get_observations()
+    assert td["policy"].shape == (2, 49)
+    import torch
+    td, rew, done, extras = rsl.step(torch.zeros(2, 4))
+    assert rew.shape == (2,) and not done.any()

@@ -112,3 +112,16 @@ def test_hrl_contract_members():
     img = env.unwrapped.position_observation()
     assert img.shape == (1, 44, 84) and env.unwrapped.position_observation_space.contains(img)
     assert env.unwrapped.target_y_range == (-2.5, 2.5)
+
+
+def test_soil_failure_ends_loading_and_rebuilds_pile():
+    env = _env()
+    env.reset(seed=0, options={"target_y": 0.0, "pile_shape": "convex"})
+    env.step(np.zeros(4))
+    env.world.soil_error = ["soil simulation failed (test)"]
+    _, _, term, trunc, info = env.step(np.zeros(4))
+    assert trunc and not term and info["failure"] and "soil_error" in info
+    env.world.soil_error = [None]
+    env.world.h[0][:] = 0.0  # a rebuilt pile must replace this
+    _, info = env.reset(options={"target_y": 0.0})
+    assert info["loading_index"] == 0 and env.world.h[0].max() > 1.0
