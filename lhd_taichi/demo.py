@@ -57,11 +57,8 @@ def main(argv: list[str]) -> int | None:
     env = MuckingEnv(cfg, seed=a.seed)
     env.reset_pile(pile_shape="convex", seed=a.seed)
     w, h = (int(v) for v in a.size.lower().split("x"))
-    renderer = FrameRenderer(env.world.drift, w, h, backend=a.renderer)
-    if renderer.backend != "open3d":
-        print(f"lhd demo: Open3D offscreen rendering unavailable ({renderer.error}); using matplotlib", flush=True)
     alc = ALC(load_alc_config(alc_name), position_mode="edge", target_range=cfg.target_y_range, seed=a.seed).bind(env)
-    recs, frame = [], 0
+    recs, frame, scenes = [], 0, []
     bar = tqdm(total=a.loadings * cfg.max_steps, desc="loading", unit="step", file=sys.stderr)
     hdr = f"{'#':>2} {'mass [t]':>9} {'duration [s]':>12} {'prod. [t/s]':>11} {'energy [MJ]':>11} {'pos. err [m]':>12} failure"
     tqdm.write(hdr, file=sys.stdout)
@@ -73,9 +70,10 @@ def main(argv: list[str]) -> int | None:
         step = 0
         while True:
             if step % a.frame_every == 0:
-                img = renderer.render(env.world.particles(env.index), env.world.vehicle_boxes(env.index),
-                                      title=f"loading {k + 1} t = {step * cfg.control_dt:.1f} s")
-                imageio.imwrite(out / "frames" / f"frame_{frame:05d}.png", img)
+                # the scene is kept and rendered after the simulation (rendering in between the
+                # soil steps was measured 10-50x slower: the renderer's and Taichi's threads fight)
+                scenes.append((env.world.particles(env.index).astype(np.float32), env.world.vehicle_boxes(env.index),
+                               f"loading {k + 1} t = {step * cfg.control_dt:.1f} s"))
                 depth_png(obs["depth"], out / "depth" / f"ma_{frame:05d}.png", scale=6)
                 frame += 1
             obs, r, te, tr, info = env.step(alc.act(obs))
@@ -93,6 +91,11 @@ def main(argv: list[str]) -> int | None:
                    f"{rec['energy'] / 1e6:>11.3f} {rec['position_error']:>12.3f} {'yes' if rec['failure'] else 'no'}",
                    file=sys.stdout)
     bar.close()
+    renderer = FrameRenderer(env.world.drift, w, h, backend=a.renderer)
+    if renderer.backend != "open3d":
+        print(f"lhd demo: Open3D offscreen rendering unavailable ({renderer.error}); using matplotlib", flush=True)
+    for f, (pts, boxes, title) in enumerate(tqdm(scenes, desc="rendering", unit="frame", file=sys.stderr)):
+        imageio.imwrite(out / "frames" / f"frame_{f:05d}.png", renderer.render(pts, boxes, title=title))
     mp4 = write_mp4(out / "frames", "frame_%05d.png", out / "loading.mp4", fps=max(1, round(16 / a.frame_every)))
     summary = {"controller": f"ALC ({alc_name})", "renderer": renderer.backend, "renderer_error": renderer.error,
                "frames": frame, "mp4": mp4, "wall_s": round(time.perf_counter() - t0, 1), "loadings": recs}
