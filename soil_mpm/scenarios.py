@@ -76,6 +76,23 @@ def _surface_profile(x: np.ndarray, z: np.ndarray, bins: np.ndarray, top: float)
     return h
 
 
+def _deposit(solver: MPMSolver, length: float, s: float):
+    """A settled deposit against the end wall: its front x (0.2 % quantile of particle x, so a
+    few stray grains do not count), final height (99.8 % quantile of z), the surface profile
+    per cell-wide x bin and the flank angle (a line fitted between 20 % and 80 % of the height)."""
+    d = solver.export(0)
+    px, pz = d["x"][:, 0], d["x"][:, 2]
+    half = 0.5 * solver.p_spacing
+    front = float(np.quantile(px, 0.002)) - half[0]
+    H_inf = float(np.quantile(pz, 0.998)) + half[2]
+    bins = np.arange(front, length + 1e-9, s)
+    prof = _surface_profile(px, pz, bins, half[2])
+    xc = 0.5 * (bins[:-1] + bins[1:])
+    sel = (prof > 0.2 * H_inf) & (prof < 0.8 * H_inf)
+    angle = float(np.degrees(np.arctan(abs(np.polyfit(xc[sel], prof[sel], 1)[0])))) if sel.sum() >= 2 else float("nan")
+    return front, H_inf, xc, prof, angle
+
+
 def _settle(solver: MPMSolver, t_max: float, chunk: float = 0.1, ke_tol: float = 1e-6,
             damping: float = 0.0, t_min: float = 0.0) -> float:
     """Step until the kinetic energy per unit potential scale falls below ke_tol (or t_max)."""
@@ -150,7 +167,8 @@ def hydrostatic(height: float = 2.0, preset: str = "fidelity", dx: float | None 
 # ------------------------------------------------------------------------- column collapse
 def column_collapse(aspect_ratio: float, friction_deg: float, cohesion_pa: float = 0.0,
                     preset: str = "fidelity", dx: float | None = None, base_length: float = 1.0,
-                    density: float = 2000.0, floor_friction: float = 0.8, t_max: float = 6.0) -> dict:
+                    density: float = 2000.0, floor_friction: float = 0.8, t_max: float = 6.0,
+                    damping: float = 0.0, ke_tol: float = 1e-7) -> dict:
     """Granular column collapse in a quasi-2D channel (Lube et al. 2005; Lajeunesse 2005;
     Balmforth & Kerswell 2005). A column L0 = `base_length` long and H0 = a*L0 tall stands
     against the end wall (x = length) and is released on a rough floor at t = 0; it spreads
@@ -161,7 +179,8 @@ def column_collapse(aspect_ratio: float, friction_deg: float, cohesion_pa: float
 
     Returns `runout_ratio` = (L_inf - L0)/L0, `final_height_ratio` = H_inf/H0,
     `deposit_angle_deg` and the quasi-2D reference `reference_runout_ratio` (1.2*a for a < 2.5,
-    1.2*2.5^(1/3)*a^(2/3) above, continuous at a = 2.5).
+    1.2*2.5^(1/3)*a^(2/3) above, continuous at a = 2.5). `damping` (1/s, grid damping) is
+    zero for the collapse itself; `repose` uses it to make the slump quasi-static.
     """
     a = float(aspect_ratio)
     if not (math.isfinite(a) and 0 < a <= 10):
@@ -175,21 +194,13 @@ def column_collapse(aspect_ratio: float, friction_deg: float, cohesion_pa: float
                          floor_friction=floor_friction, max_particles=_cap(L0, H0, th, s))
     x = _lattice(solver, (length - L0, -th / 2, 0.0), (length, th / 2, H0))
     solver.set_particles(0, x)
-    t = _settle(solver, t_max, chunk=0.1, ke_tol=1e-7, t_min=1.0)
-    d = solver.export(0)
-    px, pz = d["x"][:, 0], d["x"][:, 2]
-    half = 0.5 * solver.p_spacing
-    front = float(np.quantile(px, 0.002)) - half[0]
+    t = _settle(solver, t_max, chunk=0.1, ke_tol=ke_tol, damping=damping, t_min=1.0)
+    front, H_inf, xc, prof, angle = _deposit(solver, length, s)
     L_inf = length - front
-    H_inf = float(np.quantile(pz, 0.998)) + half[2]
-    bins = np.arange(front, length + 1e-9, s)
-    prof = _surface_profile(px, pz, bins, half[2])
-    xc = 0.5 * (bins[:-1] + bins[1:])
-    sel = (prof > 0.2 * H_inf) & (prof < 0.8 * H_inf)
-    angle = float(np.degrees(np.arctan(abs(np.polyfit(xc[sel], prof[sel], 1)[0])))) if sel.sum() >= 2 else float("nan")
     return {"runout_ratio": (L_inf - L0) / L0, "final_height_ratio": H_inf / H0, "deposit_angle_deg": angle,
             "reference_runout_ratio": ref, "runout_m": L_inf, "time_s": t, "dx": solver.dx,
-            "mass_conserved": bool(solver.total_mass(0) == len(x) * solver.particle_mass(0))}
+            "mass_conserved": bool(solver.total_mass(0) == len(x) * solver.particle_mass(0)),
+            "profile_x_m": xc, "profile_z_m": prof}
 
 
 # ------------------------------------------------------------------------- angle of repose
@@ -205,28 +216,11 @@ def repose(friction_deg: float, cohesion_pa: float = 0.0, preset: str = "fidelit
     (numerical dissipation lowers it a little); cohesion lets the slope stand steeper.
     The damping is a settling device here (it breaks momentum conservation), named so.
     """
-    s = _probe_dx(preset, dx)
-    L0 = H0 = float(height)
-    length = L0 * 4.0 + 6 * s
-    th = 2 * s
-    solver = _slab_world(length, H0 + 4 * s, th, dx, preset, friction_deg, cohesion_pa, density,
-                         floor_friction=0.8, max_particles=_cap(L0, H0, th, s))
-    x = _lattice(solver, (length - L0, -th / 2, 0.0), (length, th / 2, H0))
-    solver.set_particles(0, x)
-    t = _settle(solver, t_max, chunk=0.1, ke_tol=1e-8, damping=damping, t_min=1.0)
-    d = solver.export(0)
-    px, pz = d["x"][:, 0], d["x"][:, 2]
-    half = 0.5 * solver.p_spacing
-    front = float(np.quantile(px, 0.002)) - half[0]
-    H_inf = float(np.quantile(pz, 0.998)) + half[2]
-    bins = np.arange(front, length + 1e-9, s)
-    prof = _surface_profile(px, pz, bins, half[2])
-    xc = 0.5 * (bins[:-1] + bins[1:])
-    sel = (prof > 0.2 * H_inf) & (prof < 0.8 * H_inf)
-    angle = float(np.degrees(np.arctan(abs(np.polyfit(xc[sel], prof[sel], 1)[0])))) if sel.sum() >= 2 else float("nan")
-    return {"angle_deg": angle, "friction_deg": float(friction_deg), "final_height_ratio": H_inf / H0,
-            "runout_ratio": (length - front - L0) / L0, "dx": solver.dx, "time_s": t,
-            "profile_x_m": xc, "profile_z_m": prof}
+    r = column_collapse(1.0, friction_deg, cohesion_pa, preset=preset, dx=dx, base_length=height,
+                        density=density, t_max=t_max, damping=damping, ke_tol=1e-8)
+    return {"angle_deg": r["deposit_angle_deg"], "friction_deg": float(friction_deg),
+            "final_height_ratio": r["final_height_ratio"], "runout_ratio": r["runout_ratio"], "dx": r["dx"],
+            "time_s": r["time_s"], "profile_x_m": r["profile_x_m"], "profile_z_m": r["profile_z_m"]}
 
 
 # ------------------------------------------------------------------------- blade cutting
