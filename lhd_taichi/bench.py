@@ -110,7 +110,8 @@ def _overrides(pairs: list[str]) -> dict:
 
 
 def run_alc_loadings(cfg, alc_cfg, piles=("convex", "concave", "left_skewed", "right_skewed"), loadings: int = 10,
-                     seed: int = 0, position_mode: str = "edge", progress: bool = True, env=None) -> list[dict]:
+                     seed: int = 0, position_mode: str = "edge", progress: bool = True, env=None,
+                     record_file=None, pile_offset: int = 0) -> list[dict]:
     """The ALC over len(piles) x loadings consecutive loadings; one record per loading."""
     from .alc import ALC
     from .envs import MuckingEnv
@@ -121,7 +122,7 @@ def run_alc_loadings(cfg, alc_cfg, piles=("convex", "concave", "left_skewed", "r
     alc = ALC(alc_cfg, position_mode=position_mode, target_range=cfg.target_y_range, seed=seed).bind(env)
     recs = []
     bar = tqdm(total=len(piles) * loadings, desc="ALC loadings", disable=not progress, file=sys.stderr)
-    for pi, shape in enumerate(piles):
+    for pi, shape in enumerate(piles, start=pile_offset):
         env.unwrapped.reset_pile(pile_shape=shape, seed=seed + 1000 * pi)
         for k in range(loadings):
             y = float(alc.choose_position(env=env)[0]) * cfg.target_y_range
@@ -136,8 +137,13 @@ def run_alc_loadings(cfg, alc_cfg, piles=("convex", "concave", "left_skewed", "r
             rec["target_y"] = y
             rec["soil_error"] = "soil_error" in info
             recs.append(rec)
+            if record_file is not None:  # written as we go: a cut run keeps its loadings
+                record_file.write(json.dumps(rec) + "\n")
+                record_file.flush()
             bar.update(1)
             bar.set_postfix(mass_t=f"{rec['mass'] / 1e3:.1f}", dur_s=f"{rec['duration']:.1f}")
+            if rec["soil_error"]:  # the env discarded its pile: continue this sequence on a fresh one
+                env.unwrapped.reset_pile(pile_shape=shape, seed=seed + 1000 * pi + 100 + k)
     bar.close()
     if own:
         env.close()
@@ -164,6 +170,7 @@ def main_alc(argv: list[str]) -> int:
     p.add_argument("--config", default="env_eval", help="env config (default env_eval: density 2900 kg/m^3)")
     p.add_argument("--alc", default="alc", help="ALC config (default configs/alc.yaml)")
     p.add_argument("--piles", type=int, default=4, help="initial piles (default 4: all shapes)")
+    p.add_argument("--first-pile", type=int, default=0, help="index of the first initial pile (to split a run)")
     p.add_argument("--loadings", type=int, default=10, help="consecutive loadings per pile (default 10)")
     p.add_argument("--positions", default="edge", choices=["edge", "center", "random"])
     p.add_argument("--seed", type=int, default=0)
@@ -175,12 +182,15 @@ def main_alc(argv: list[str]) -> int:
     cfg = load_env_config(a.config, {**_overrides(a.set), "pile": {**_overrides(a.set).get("pile", {}),
                                                                      "loadings_per_pile": max(a.loadings, 1)}})
     t0 = time.perf_counter()
-    recs = run_alc_loadings(cfg, load_alc_config(a.alc), piles=[PILE_SHAPES[i % 4] for i in range(a.piles)],
-                            loadings=a.loadings, seed=a.seed, position_mode=a.positions)
-    if a.out:
-        with open(a.out, "w") as f:
-            for r in recs:
-                f.write(json.dumps(r) + "\n")
+    f = open(a.out, "w") if a.out else None
+    try:
+        recs = run_alc_loadings(cfg, load_alc_config(a.alc),
+                                piles=[PILE_SHAPES[i % 4] for i in range(a.first_pile, a.first_pile + a.piles)],
+                                loadings=a.loadings, seed=a.seed, position_mode=a.positions, record_file=f,
+                                pile_offset=a.first_pile)
+    finally:
+        if f is not None:
+            f.close()
     out = {"bench": "alc", "config": a.config, "alc": a.alc, "positions": a.positions, **summarize(recs),
            "wall_s": round(time.perf_counter() - t0, 1)}
     print(json.dumps(out), flush=True)

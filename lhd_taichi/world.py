@@ -323,6 +323,7 @@ class CoupledWorld:
         subs = 0
         has_soil = np.array([self.soil.particle_count(i) > 0 for i in range(self.n_envs)])
         for _ in range(n_phys):
+            self._guard_soil_speed(has_soil)
             if has_soil.any():
                 pos = np.zeros((self.n_envs, 3)); quat = np.zeros((self.n_envs, 4)); quat[:, 3] = 1
                 lv = np.zeros((self.n_envs, 3)); av = np.zeros((self.n_envs, 3))
@@ -357,6 +358,25 @@ class CoupledWorld:
             self._soil_force[i] = fsum[i] / n_phys
             ev = self.vehicles[i].pop_control_step()
             self._m[i] = self._measure(i, ev)
+
+    #: m/s; a soil grid speed above this is a blow-up, not muck (its CFL substep count would stall the step)
+    MAX_SOIL_SPEED = 30.0
+
+    def _guard_soil_speed(self, has_soil: np.ndarray) -> None:
+        """Before a soil step: an env whose fastest grid node moves faster than MAX_SOIL_SPEED
+        has blown up; its soil is emptied (so that the CFL substep count of the shared solver
+        does not explode for every env) and its loading ends as a soil failure."""
+        if not hasattr(self.soil, "v_slice"):
+            return
+        vmax = self.soil.v_slice.to_numpy().max(axis=1)
+        for j in np.flatnonzero((vmax > self.MAX_SOIL_SPEED) & has_soil):
+            self.soil_error[j] = (f"soil blow-up: grid speed {vmax[j]:.0f} m/s > {self.MAX_SOIL_SPEED:.0f} m/s "
+                                  f"in env {j} at soil time {self.soil.time:.3f} s; its pile was discarded")
+            self.soil.set_particles(int(j), np.zeros((0, 3)))
+            vs = self.soil.v_slice.to_numpy()
+            vs[j] = 0.0
+            self.soil.v_slice.from_numpy(vs)
+            has_soil[j] = False
 
     def _failed_envs(self, err) -> list[int]:
         nan = self.soil.err_nan.to_numpy() if hasattr(self.soil, "err_nan") else np.zeros(self.n_envs)
