@@ -145,6 +145,21 @@ def test_alc_loading_mass_and_end_info(env):
     assert info2["loading_index"] == 1 and env.measurements().loaded_mass == 0.0
 
 
+def test_soil_blow_up_ends_loading_and_rebuilds_pile(env, world):
+    env.reset_pile(pile_shape="convex", seed=6)
+    env.reset(seed=6, options={"target_y": 0.0})
+    env.step(np.zeros(4))
+    vs = world.soil.v_slice.to_numpy()
+    vs[0, :] = 0.0
+    vs[0, 5] = 100.0  # what a blown-up grid looks like to the guard
+    world.soil.v_slice.from_numpy(vs)
+    _, _, te, tr, info = env.step(np.zeros(4))
+    assert tr and not te and info["failure"] and "blow-up" in info["soil_error"]
+    assert world.soil.particle_count(0) == 0
+    _, info = env.reset(options={"target_y": 0.0})
+    assert world.soil.particle_count(0) > 0 and info["loading_index"] == 0
+
+
 def test_batched_envs_share_one_world(world):
     from lhd_taichi.vector import MuckingVectorEnv, RslRlVecEnv
     cfg = load_env_config("env_test", {"max_duration": 0.5})

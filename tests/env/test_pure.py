@@ -192,3 +192,14 @@ def test_alc_choose_position_picks_most_exposed_edge():
     a = ALC(position_mode="edge").choose_position(heightmap=(h, 21, -4.5, 0.32))
     assert a.shape == (1,) and -1 <= a[0] <= -0.8
     assert ALC(position_mode="center").choose_position()[0] == 0.0
+
+
+def test_gymnasium_ids_registered_on_light_import():
+    import subprocess
+    import sys
+    code = ("import sys, gymnasium as gym, lhd_taichi; "
+            "assert gym.spec('lhd/Mucking-v0').entry_point == 'lhd_taichi.envs:MuckingEnv'; "
+            "assert gym.spec('lhd/MuckingPosition-v0').entry_point == 'lhd_taichi.envs:MuckingPositionEnv'; "
+            "heavy = [m for m in ('taichi', 'pybullet', 'open3d', 'torch') if m in sys.modules]; "
+            "assert not heavy, heavy")
+    subprocess.run([sys.executable, "-c", code], check=True)
