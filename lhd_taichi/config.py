@@ -83,6 +83,7 @@ class PileConfig:
     max_generation: int = 0                       # random reset draws generations 0..max_generation (curriculum 0..2)
     shapes: list[str] = field(default_factory=lambda: list(PILE_SHAPES))
     pool_dir: str = ""                            # where generations are saved; "" = in memory only
+    pool_size: int = 8                            # piles kept per (shape, generation) in memory (oldest dropped)
     toe_x: float = 0.0                            # m, toe of the initial piles; 0 = the drift's pile start (x = 21)
 
     def __post_init__(self) -> None:
@@ -93,6 +94,7 @@ class PileConfig:
                 f"'penetration_scaling' must be [lo, hi] with 0 < lo <= hi, got {self.penetration_scaling}")
         require(self.loadings_per_pile >= 1 and self.generation_every >= 1, "loading counts must be >= 1")
         require(self.max_generation >= 0, "'max_generation' must be >= 0")
+        require(self.pool_size >= 1, f"pile 'pool_size' must be >= 1, got {self.pool_size}")
         require(self.toe_x >= 0, f"pile 'toe_x' must be >= 0 (0 = the drift's pile start), got {self.toe_x}")
         for s in self.shapes:
             require(s in PILE_SHAPES, f"unknown pile shape '{s}' (known: {', '.join(PILE_SHAPES)})")

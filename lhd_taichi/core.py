@@ -43,18 +43,23 @@ class PilePool:
     """Pile generations: generation 0 of each shape is the world's freshly built pile; after
     `generation_every` loadings from a pile its state is saved here as generation g+1."""
 
-    def __init__(self, pool_dir: str = ""):
+    def __init__(self, pool_dir: str = "", size: int = 8):
         self.records: dict[tuple[str, int], list[PileRecord]] = {}
         self.pool_dir = pool_dir
+        self.size = int(size)
+        self.saved = 0
 
     def add(self, rec: PileRecord) -> None:
-        self.records.setdefault((rec.shape, rec.generation), []).append(rec)
+        recs = self.records.setdefault((rec.shape, rec.generation), [])
+        recs.append(rec)
+        if len(recs) > self.size:  # bounded memory over long training runs: drop the oldest
+            del recs[0]
+        self.saved += 1
         if self.pool_dir:
             import os
             import pickle
             os.makedirs(self.pool_dir, exist_ok=True)
-            n = len(self.records[(rec.shape, rec.generation)])
-            with open(os.path.join(self.pool_dir, f"{rec.shape}_g{rec.generation}_{n - 1}.pkl"), "wb") as f:
+            with open(os.path.join(self.pool_dir, f"{rec.shape}_g{rec.generation}_{self.saved - 1}.pkl"), "wb") as f:
                 pickle.dump(rec, f)
 
     def available(self, shape: str) -> list[int]:
@@ -81,7 +86,7 @@ class LoadingCore:
         self.lidar = Lidar(cfg.lidar)
         self.stacker = FrameStacker(cfg.frame_stack, N_SCALARS)
         self.scale = np.asarray(cfg.scalar_scale, dtype=np.float64)
-        self.pool = PilePool(cfg.pile.pool_dir)
+        self.pool = PilePool(cfg.pile.pool_dir, cfg.pile.pool_size)
         self.rng = np.random.default_rng(rng_seed)
         self.pile_info: dict[str, Any] = {}
         self.loadings_on_pile = 0

@@ -279,7 +279,7 @@ class CoupledWorld:
 
     def save_pile(self, i: int) -> dict:
         st = self.soil.export(i)
-        out = {k: st[k].copy() for k in ("x", "v", "stress", "J", "C", "state")}
+        out = {k: st[k].astype(np.int32 if k == "state" else np.float32) for k in ("x", "v", "stress", "J", "C", "state")}
         out["density"] = float(self.soil.material(i).density)
         return out
 

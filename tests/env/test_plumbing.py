@@ -125,3 +125,11 @@ def test_soil_failure_ends_loading_and_rebuilds_pile():
     env.world.h[0][:] = 0.0  # a rebuilt pile must replace this
     _, info = env.reset(options={"target_y": 0.0})
     assert info["loading_index"] == 0 and env.world.h[0].max() > 1.0
+
+
+def test_pile_pool_is_bounded():
+    from lhd_taichi.core import PilePool, PileRecord
+    pool = PilePool(size=3)
+    for k in range(10):
+        pool.add(PileRecord("convex", 1, k))
+    assert [r.state for r in pool.records[("convex", 1)]] == [7, 8, 9] and pool.available("convex") == [0, 1]
