@@ -18,6 +18,7 @@ from typing import Any, Optional
 
 from omegaconf import OmegaConf
 
+from lhd_common.config import parse_overrides as _parse_overrides
 from lhd_common.config import ConfigError, check_finite, config_path, load_config, require
 
 
@@ -239,25 +240,7 @@ def load_agent_preset(name: str) -> AgentConfig:
 
 def parse_overrides(items: list[str]) -> dict:
     """`key.sub=value` strings (YAML-typed values) -> nested dict, for `lhd train CONFIG key=value`."""
-    out: dict = {}
-    for it in items:
-        if "=" not in it:
-            raise ConfigError(f"override '{it}' must look like key=value")
-        key, val = it.split("=", 1)
-        node = out
-        parts = key.split(".")
-        for p in parts[:-1]:
-            node = node.setdefault(p, {})
-        node[parts[-1]] = OmegaConf.to_container(OmegaConf.create({"v": _yaml_value(val)}))["v"]
-    return out
-
-
-def _yaml_value(s: str):
-    import yaml
-    try:
-        return yaml.safe_load(s)
-    except yaml.YAMLError:
-        return s
+    return _parse_overrides(items)
 
 
 __all__ = ["SACConfig", "NetConfig", "AgentConfig", "EnvSpec", "Lesson", "TrainConfig", "EvalConfig",

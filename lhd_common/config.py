@@ -95,3 +95,27 @@ def require(cond: bool, msg: str) -> None:
     """Validation helper for __post_init__: raise ValueError(msg) unless cond."""
     if not cond:
         raise ValueError(msg)
+
+
+def parse_overrides(items) -> dict:
+    """Command-line overrides `["a.b=1", "c=x"]` -> nested dict `{"a": {"b": 1}, "c": "x"}`,
+    values parsed as YAML (a value that is not valid YAML stays a string)."""
+    import yaml
+
+    out: dict = {}
+    for it in items:
+        if "=" not in it:
+            raise ConfigError(f"override '{it}' must look like key=value")
+        key, val = it.split("=", 1)
+        try:
+            value = yaml.safe_load(val)
+        except yaml.YAMLError:
+            value = val
+        node = out
+        parts = key.split(".")
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"override '{it}': '{p}' is already set to a value")
+        node[parts[-1]] = value
+    return out

@@ -95,18 +95,11 @@ def main_env(argv: list[str]) -> int:
 
 def _overrides(pairs: list[str]) -> dict:
     """["a.b=1", "c=x"] -> nested dict with YAML-parsed values."""
-    import yaml
-    out: dict = {}
-    for kv in pairs:
-        if "=" not in kv:
-            raise SystemExit(f"override '{kv}' must be KEY=VALUE")
-        k, v = kv.split("=", 1)
-        node = out
-        parts = k.split(".")
-        for part in parts[:-1]:
-            node = node.setdefault(part, {})
-        node[parts[-1]] = yaml.safe_load(v)
-    return out
+    from lhd_common.config import ConfigError, parse_overrides
+    try:
+        return parse_overrides(pairs)
+    except ConfigError as e:
+        raise SystemExit(str(e)) from None
 
 
 def run_alc_loadings(cfg, alc_cfg, piles=("convex", "concave", "left_skewed", "right_skewed"), loadings: int = 10,

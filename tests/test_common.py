@@ -62,3 +62,12 @@ def test_nested_dataclass_and_overrides():
     assert isinstance(cfg.inner, _Inner) and cfg.inner.a == 2.5 and cfg.names == ["p", "q"]
     with pytest.raises(ConfigError, match="inner.b"):
         load_config(_Outer, {"inner": {"b": 1.0}})
+
+
+def test_command_line_overrides_parse_to_nested_typed_dict():
+    from lhd_common.config import parse_overrides
+    assert parse_overrides(["a.b=1", "a.c=0.5", "d=[1, 2]", "e=text"]) == {"a": {"b": 1, "c": 0.5}, "d": [1, 2], "e": "text"}
+    with pytest.raises(ConfigError, match="key=value"):
+        parse_overrides(["novalue"])
+    with pytest.raises(ConfigError, match="already set"):
+        parse_overrides(["a=1", "a.b=2"])
