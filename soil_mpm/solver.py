@@ -779,7 +779,11 @@ class MPMSolver:
                             v *= ti.max(0.0, 1.0 - damping * dt)
                         I = ti.Vector([i, j, k])
                         xn = self._node_pos(I)
-                        if tool and ma > 0.0:
+                        # Nodes on or below the drift floor obey the floor alone: the tool does not
+                        # drive them. Soil trapped there between the bucket's floor plate and the
+                        # drift floor was otherwise squeezed elastically (no compression cap, soft E)
+                        # and thrown out at ~10 m/s when the bucket lifted (docs: blow-ups).
+                        if tool and ma > 0.0 and xn[2] > 0.0:
                             if self._in_box(xn, lo, hi):
                                 sd, n = self._tool_sd(e, xn)
                                 if sd < self.tool_margin:
