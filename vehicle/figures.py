@@ -80,9 +80,7 @@ def static():
     loads = np.zeros(4)
     for _ in range(64):
         L.step_physics()
-        for c in L.bc.getContactPoints(L.body, L.floor):
-            if c[3] in L.j_wheels:
-                loads[L.j_wheels.index(c[3])] += c[9] / 64
+        loads += L.wheel_loads() / 64
     ch = L.cfg.chassis
     qs = np.linspace(0, math.radians(ch.boom_range_deg), 31)
     ths = np.linspace(*(math.radians(v) for v in ch.bucket_range_deg), 31)

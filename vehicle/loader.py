@@ -474,6 +474,14 @@ class Loader:
         """True when any wheel's |slip| exceeds `sensors.slip_threshold` (see wheel_slip)."""
         return bool(np.any(np.abs(self.wheel_slip()) > self.cfg.sensors.slip_threshold))
 
+    def wheel_loads(self) -> np.ndarray:
+        """Normal force of the floor on each wheel (N, wheel order of j_wheels) after the last step."""
+        loads = np.zeros(len(self.j_wheels))
+        for c in self._p_contacts(self.body, self.floor):
+            if c[3] in self.j_wheels:
+                loads[self.j_wheels.index(c[3])] += c[9]
+        return loads
+
     def wall_contact(self):
         """(in contact with a drift wall/roof/end wall, summed normal force in N)."""
         if self.walls is None:

@@ -88,9 +88,7 @@ def test_structure_and_mass():
     loads = np.zeros(4)
     for _ in range(64):
         L.step_physics()
-        for c in L.bc.getContactPoints(L.body, L.floor):
-            if c[3] in L.j_wheels:
-                loads[L.j_wheels.index(c[3])] += c[9] / 64
+        loads += L.wheel_loads() / 64
     assert loads.sum() == pytest.approx(50000 * 9.81, rel=0.03)
     assert loads[:2].sum() / loads.sum() == pytest.approx(L.cfg.mass.front_axle_load_fraction, abs=0.03)
     L.close()
