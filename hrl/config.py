@@ -44,6 +44,9 @@ class SACConfig:
     reward_scale: float = 1.0         # rewards are multiplied by this in the update (SAC v1's knob vs alpha)
     prior_fraction: float = 0.0       # RLPD: fraction of each batch from the prior (controller) buffer
     prior_buffer_size: int = 100_000
+    # behaviour cloning of the prior controller (RLPD + BC, TD3+BC-style): with bc_weight > 0 the actor loss is
+    # (alpha*logp - Q) / mean|Q| + bc_weight * |mu(s) - a_prior|^2 on the batch's prior rows (0.4 ~ TD3+BC's 2.5)
+    bc_weight: float = 0.0
 
     def __post_init__(self):
         check_finite(self)
@@ -59,6 +62,7 @@ class SACConfig:
         require(0.0 <= self.critic_dropout < 1.0, f"critic_dropout must be in [0, 1), got {self.critic_dropout}")
         require(self.reward_scale > 0, f"reward_scale must be positive, got {self.reward_scale}")
         require(0.0 <= self.prior_fraction < 1.0, f"prior_fraction must be in [0, 1), got {self.prior_fraction}")
+        require(self.bc_weight >= 0.0, f"bc_weight must be >= 0, got {self.bc_weight}")
 
 
 @dataclass
@@ -135,6 +139,9 @@ class TrainConfig:
     density: Optional[float] = None   # pile density for training piles (None: the env's random range)
     prior_controller: Optional[str] = None  # RLPD: controller spec whose loadings seed the MA prior buffer
     prior_loadings: int = 0
+    # after the prior buffer is filled: this many offline updates on it (actor by behaviour cloning, critics
+    # by SAC's TD target on the prior data); the MA then acts with its policy at once
+    pretrain_updates: int = 0
     # ppo kind: the rsl-rl OnPolicyRunner config (see configs/train_ppo.yaml)
     ppo: dict[str, Any] = field(default_factory=dict)
     ppo_iterations: int = 0
@@ -155,6 +162,10 @@ class TrainConfig:
             require(not (self.train_mpa and self.high_level != "mpa"), "train_mpa needs high_level: mpa")
             require(not (self.ma_controller and (self.train_ma or self.init_ma)),
                     "ma_controller (a frozen scripted MA) excludes train_ma and init_ma")
+        require(self.pretrain_updates >= 0, "pretrain_updates must be >= 0")
+        require(not (self.pretrain_updates and not (self.prior_controller and self.prior_loadings > 0
+                                                     and self.ma.sac.prior_fraction > 0)),
+                "pretrain_updates needs a prior: prior_controller, prior_loadings > 0 and ma.sac.prior_fraction > 0")
         if self.kind == "ppo":
             require(self.ppo_iterations > 0, "ppo kind needs ppo_iterations > 0")
 

@@ -168,12 +168,29 @@ class OptionsTrainer(Run):
             codes, done = ma.encode(obs), False
             while not done:
                 a = np.asarray(ctl.act(obs), np.float32)
+                ma.observe(codes)  # the vector normaliser must know the prior's observations (BC pre-training)
                 obs, r, term, trunc, _ = self.env.step(a)
                 nxt = ma.encode(obs)
                 ma.prior.add(codes, a, r, nxt, term)
                 codes, done = nxt, bool(term or trunc)
         self.pile_loadings = 0
         return len(ma.prior)
+
+    def pretrain(self) -> None:
+        """Offline updates on the prior buffer (behaviour cloning + critic TD), once per run (kept in the counters)."""
+        n, c = self.cfg.pretrain_updates, self.counters
+        if n <= 0 or c.get("pretrain_updates", 0) >= n:
+            if c.get("pretrain_updates", 0) >= n > 0:
+                self.pretrained["ma"] = True
+            return
+        upd = {}
+        for i in range(c.get("pretrain_updates", 0), n):
+            upd = self.ma.pretrain_update()
+            if (i + 1) % 100 == 0 or i + 1 == n:
+                self.log({f"pretrain/{k}": v for k, v in upd.items()}, i + 1)
+        c["pretrain_updates"] = n
+        self.pretrained["ma"] = True
+        self.save()
 
     # ---- checkpoint extras --------------------------------------------------------------------------------
     def extra_state(self) -> dict:
@@ -192,6 +209,7 @@ class OptionsTrainer(Run):
         self.open_writer()
         self._clock_start()
         self.fill_prior()
+        self.pretrain()
 
         def more() -> bool:
             return not ((cfg.total_loadings and c["loadings"] >= cfg.total_loadings)

@@ -99,10 +99,25 @@ class SAC:
         s = self.sac
         if self.prior is not None and len(self.prior) > 0:
             n_prior = int(round(s.batch_size * s.prior_fraction))
-            return concat_batches(self.buffer.sample(s.batch_size - n_prior), self.prior.sample(n_prior))
+            b = concat_batches(self.buffer.sample(s.batch_size - n_prior), self.prior.sample(n_prior))
+            b["n_prior"] = n_prior  # the prior rows are the batch's last n_prior
+            return b
         return self.buffer.sample(s.batch_size)
 
-    def update(self, batch: dict | None = None) -> dict[str, float]:
+    def pretrain_update(self) -> dict[str, float]:
+        """One offline update on the prior buffer alone: critics by the TD target, actor by behaviour cloning."""
+        b = self.prior.sample(self.sac.batch_size)
+        b["n_prior"] = self.sac.batch_size
+        return self.update(b, bc_only=True)
+
+    def bc_loss(self, det_actions: torch.Tensor, actions: torch.Tensor, n_prior: int) -> torch.Tensor:
+        """TD3+BC's behaviour-cloning term: squared error of the deterministic action on the prior rows,
+        in normalised action units (the rows are the batch's last n_prior)."""
+        rows = slice(actions.shape[0] - n_prior, None)
+        err = (det_actions[rows] - actions[rows]) / self.actor.action_scale
+        return err.pow(2).sum(-1).mean()
+
+    def update(self, batch: dict | None = None, bc_only: bool = False) -> dict[str, float]:
         s = self.sac
         b = self.sample_batch() if batch is None else batch
         obs, next_obs = self._inputs(b["obs"]), self._inputs(b["next_obs"])
@@ -126,9 +141,19 @@ class SAC:
         info = {"loss/critic": critic_loss.item(), "q/mean": qs[0].mean().item(), "alpha": float(alpha)}
 
         if self.n_updates % s.policy_frequency == 0:
-            a, logp, _ = self.actor.sample(obs)
-            q_pi = torch.min(torch.cat([q(obs, a) for q in self.critics], dim=1), dim=1, keepdim=True)[0]
-            actor_loss = (alpha * logp - q_pi).mean()
+            a, logp, det = self.actor.sample(obs)
+            n_prior = int(b.get("n_prior", 0))
+            if bc_only:  # offline pre-training: imitate the prior controller (the entropy term keeps sigma open)
+                bc = self.bc_loss(det, actions, n_prior)
+                actor_loss = bc + alpha * logp.mean()
+                info["loss/bc"] = bc.item()
+            else:
+                q_pi = torch.min(torch.cat([q(obs, a) for q in self.critics], dim=1), dim=1, keepdim=True)[0]
+                actor_loss = (alpha * logp - q_pi).mean()
+                if s.bc_weight > 0 and n_prior > 0:  # TD3+BC's scale-free mix of the SAC objective and BC
+                    bc = self.bc_loss(det, actions, n_prior)
+                    actor_loss = actor_loss / q_pi.abs().mean().detach().clamp_min(1e-3) + s.bc_weight * bc
+                    info["loss/bc"] = bc.item()
             self.actor_opt.zero_grad()
             actor_loss.backward()
             if s.grad_clip:
@@ -136,7 +161,7 @@ class SAC:
             self.actor_opt.step()
             info["loss/actor"] = actor_loss.item()
             info["entropy"] = -logp.mean().item()
-            if s.autotune:
+            if s.autotune and not bc_only:
                 alpha_loss = (-self.log_alpha.exp() * (logp.detach() + self.target_entropy)).mean()
                 self.alpha_opt.zero_grad()
                 alpha_loss.backward()

@@ -99,3 +99,47 @@ def test_mpa_over_a_frozen_scripted_loading_controller(tmp_path, tiny):
     assert "ma" not in tr.agents and r["mpa_updates"] > 0 and len(tr.mpa.buffer) == 6
     with pytest.raises(ConfigError, match="ma_controller"):
         load_train_config(tiny(tmp_path, total_loadings=1, ma_controller="alc", train_ma=True))
+
+
+def test_bc_pretraining_imitates_the_prior_controller(tmp_path, tiny):
+    """pretrain_updates: behaviour cloning on the prior buffer brings the deterministic actor close to the
+    scripted controller's actions (an untrained actor is far from them), and a resumed run does not repeat it."""
+    import numpy as np
+    import torch
+    cfg = tiny(tmp_path / "bc", total_loadings=1, checkpoint_every=10, prior_controller="py:hrl.testing:make_toy_alc",
+               prior_loadings=6, pretrain_updates=0)
+    cfg["ma"]["sac"].update(prior_fraction=0.5, prior_buffer_size=1000, bc_weight=0.4)
+    untrained = OptionsTrainer(load_train_config(cfg))
+    untrained.fill_prior()
+
+    def bc_error(tr):
+        b = untrained.ma.prior.sample(256)
+        with torch.no_grad():
+            _, _, det = tr.ma.actor.sample(tr.ma._inputs(b["obs"]))
+        return float(((det.numpy() - b["actions"]) ** 2).sum(-1).mean())
+
+    cfg["pretrain_updates"] = 300
+    cfg["out_dir"] = str(tmp_path / "bc2")
+    tr = OptionsTrainer(load_train_config(cfg))
+    tr.train()
+    assert tr.counters["pretrain_updates"] == 300 and tr.pretrained["ma"]
+    before, after = bc_error(untrained), bc_error(tr)
+    assert after < 0.25 * before, (before, after)
+    # resume: the offline phase is not run again
+    cfg["total_loadings"] = 2
+    tr2 = OptionsTrainer(load_train_config(cfg))
+    n_updates = None
+    tr2.restore()
+    n_updates = tr2.ma.n_updates
+    tr2.pretrain()
+    assert tr2.ma.n_updates == n_updates and tr2.pretrained["ma"]
+    assert np.isfinite(after)
+
+
+def test_pretrain_without_a_prior_is_refused(tmp_path, tiny):
+    with pytest.raises(ConfigError, match="pretrain_updates needs a prior"):
+        load_train_config(tiny(tmp_path / "x", total_loadings=1, pretrain_updates=10))
+    cfg = tiny(tmp_path / "y", total_loadings=1)
+    cfg["ma"]["sac"]["bc_weight"] = -1.0
+    with pytest.raises(ConfigError, match="bc_weight"):
+        load_train_config(cfg)
