@@ -206,6 +206,7 @@ class OptionsTrainer(Run):
             raise ValueError("kind 'options' needs total_loadings or total_steps > 0")
         if resume:
             self.restore()
+        c["sessions"] = c.get("sessions", 0) + 1  # working sessions (train() calls) this run has taken
         self.open_writer()
         self._clock_start()
         self.fill_prior()

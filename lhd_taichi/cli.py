@@ -13,6 +13,7 @@ COMMANDS = {
     "demo": ("lhd_taichi.demo:main", "run the loading demo on the built-in default pile"),
     "train": ("hrl.cli:train_main", "train a controller from a config (resumable)"),
     "eval": ("hrl.cli:eval_main", "evaluate a controller with the paper's protocol"),
+    "export": ("hrl.export:main", "ship a trained run as a small model directory (models/NAME)"),
     "tune-alc": ("lhd_taichi.alc_tuning:main", "tune the admittance controller in simulation"),
 }
 BENCHES = {

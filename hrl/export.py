@@ -1,0 +1,145 @@
+"""`lhd export RUN_DIR MODEL_DIR`: ship a trained run as a small, committed model directory.
+
+Written to MODEL_DIR (e.g. models/B):
+
+    ma_policy.pt / mpa_policy.pt   the acting policies (what `lhd eval --ma sac:MODEL_DIR` and the demo load)
+    resume.pt                      the run's last checkpoint without its replay buffers (networks, targets,
+                                   optimisers, alpha, normaliser, counters, RNG states): a later session on a
+                                   fresh machine continues from it with `lhd train CONFIG --resume` after copying
+                                   it to OUT/checkpoints/last.pt; the buffers start empty (and an RLPD prior
+                                   buffer is refilled by its controller)
+    config.yaml                    the run's full config
+    info.json                      environment steps, loadings, MA/MPA updates, wall-clock and CPU hours,
+                                   sessions, and the last loadings' means
+    curve.png                      the training curve from the run's TensorBoard log (per loading: payload,
+                                   energy, failure, MA return; and the behaviour-cloning loss of pre-training)
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from hrl import checkpoint as ckpt
+
+CURVE_TAGS = [("loading/mass_t", "payload [t]"), ("loading/energy_MJ", "energy [MJ]"),
+              ("loading/failure", "failure (0/1)"), ("loading/ma_return", "MA return"),
+              ("loading/position_error_m", "position error [m]"), ("loading/mpa_reward", "MPA reward l*s")]
+
+
+def read_scalars(tb_dir: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """All scalar series of a TensorBoard log directory: tag -> (steps, values), in step order."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    out: dict[str, list] = {}
+    for f in sorted(Path(tb_dir).glob("events.out.tfevents.*")):
+        acc = EventAccumulator(str(f), size_guidance={"scalars": 0})
+        acc.Reload()
+        for tag in acc.Tags().get("scalars", []):
+            out.setdefault(tag, []).extend((e.step, e.value) for e in acc.Scalars(tag))
+    res = {}
+    for tag, ev in out.items():
+        ev.sort(key=lambda sv: sv[0])
+        res[tag] = (np.array([s for s, _ in ev]), np.array([v for _, v in ev], dtype=float))
+    return res
+
+
+def _rolling(v: np.ndarray, n: int) -> np.ndarray:
+    if len(v) < 2:
+        return v
+    n = max(1, min(n, len(v)))
+    c = np.cumsum(np.insert(v, 0, 0.0))
+    head = c[1:n] / np.arange(1, n)
+    return np.concatenate([head, (c[n:] - c[:-n]) / n])
+
+
+def plot_curve(scalars: dict, path: Path, title: str, window: int = 10) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    tags = [(t, lab) for t, lab in CURVE_TAGS if t in scalars and len(scalars[t][1])]
+    bc = scalars.get("pretrain/loss/bc")
+    n = len(tags) + (bc is not None)
+    if n == 0:
+        raise ValueError("the run's TensorBoard log holds no loading curves yet")
+    cols = 2
+    rows = (n + 1) // 2
+    fig, axes = plt.subplots(rows, cols, figsize=(10, 2.8 * rows), squeeze=False)
+    for ax, (tag, lab) in zip(axes.flat, tags):
+        _, v = scalars[tag]
+        k = np.arange(1, len(v) + 1)
+        ax.plot(k, v, ".", ms=3, alpha=0.4, label="per loading")
+        ax.plot(k, _rolling(v, window), "-", lw=1.8, label=f"mean of {window}")
+        ax.set_xlabel("training loading")
+        ax.set_ylabel(lab)
+        ax.grid(alpha=0.3)
+    if bc is not None:
+        ax = axes.flat[len(tags)]
+        ax.semilogy(bc[0], bc[1])
+        ax.set_xlabel("pre-training update")
+        ax.set_ylabel("behaviour-cloning loss")
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[n:]:
+        ax.axis("off")
+    axes.flat[0].legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def export(run_dir: str | Path, model_dir: str | Path, title: str | None = None, sessions: int | None = None,
+           last: int = 20) -> dict:
+    run, out = Path(run_dir), Path(model_dir)
+    last_ckpt = run / "checkpoints" / "last.pt"
+    if not last_ckpt.is_file():
+        raise FileNotFoundError(f"{run} has no checkpoints/last.pt (not a training run, or not checkpointed yet)")
+    state = ckpt.load(last_ckpt)
+    out.mkdir(parents=True, exist_ok=True)
+    policies = sorted(run.glob("*_policy.pt"))
+    if not policies:
+        raise FileNotFoundError(f"{run} holds no *_policy.pt")
+    for p in policies:
+        shutil.copy2(p, out / p.name)
+    light = dict(state)
+    light["agents"] = {k: {kk: vv for kk, vv in a.items() if kk not in ("buffer", "prior")}
+                       for k, a in state["agents"].items()}
+    ckpt.atomic_save(light, out / "resume.pt")
+    if (run / "config.yaml").is_file():
+        shutil.copy2(run / "config.yaml", out / "config.yaml")
+    c = state["counters"]
+    scalars = read_scalars(run / "tb") if (run / "tb").is_dir() else {}
+    info = {"run_dir": str(run), "env_steps": int(c["steps"]), "loadings": int(c["loadings"]),
+            "ma_updates": int(c.get("ma_updates", 0)), "mpa_updates": int(c.get("mpa_updates", 0)),
+            "pretrain_updates": int(c.get("pretrain_updates", 0)),
+            "prior_loadings": int(state["config"].get("prior_loadings", 0) or 0),
+            "wall_hours": c["wall_s"] / 3600.0, "cpu_hours": c["cpu_s"] / 3600.0,
+            "sessions": int(sessions if sessions is not None else c.get("sessions", 1)),
+            "note": "wall/CPU hours cover this run only (an init_ma/init_mpa run's predecessors are in their own "
+                    "info.json); prior (ALC) loadings are not counted in env_steps"}
+    for tag, name in (("loading/mass_t", "mass_t"), ("loading/failure", "failure"), ("loading/energy_MJ", "energy_MJ")):
+        if tag in scalars and len(scalars[tag][1]):
+            info[f"last{last}_{name}_mean"] = float(np.mean(scalars[tag][1][-last:]))
+    (out / "info.json").write_text(json.dumps(info, indent=2) + "\n")
+    if scalars:
+        plot_curve(scalars, out / "curve.png", title or out.name)
+    return info
+
+
+def main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="lhd export", description=__doc__.split("\n\n")[0])
+    p.add_argument("run_dir")
+    p.add_argument("model_dir")
+    p.add_argument("--title")
+    p.add_argument("--sessions", type=int, help="working sessions the run took (default: as counted by the run)")
+    a = p.parse_args(argv)
+    try:
+        info = export(a.run_dir, a.model_dir, a.title, a.sessions)
+    except (FileNotFoundError, ValueError) as e:
+        print(f"lhd export: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps(info))
+    return 0

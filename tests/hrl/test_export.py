@@ -1,0 +1,44 @@
+"""`lhd export`: a trained run shipped as a small model directory that acts and resumes."""
+import json
+
+import numpy as np
+
+from hrl.config import load_train_config
+from hrl.controllers import load_loading_controller
+from hrl.export import export, main
+from hrl.options import OptionsTrainer
+
+
+def test_export_ships_policy_curve_and_light_resume(tmp_path, tiny):
+    run = tmp_path / "run"
+    tr = OptionsTrainer(load_train_config(tiny(run, total_loadings=4, checkpoint_every=2)))
+    tr.train()
+    info = export(run, tmp_path / "model", title="toy")
+    model = tmp_path / "model"
+    for f in ("ma_policy.pt", "resume.pt", "config.yaml", "info.json", "curve.png"):
+        assert (model / f).is_file(), f
+    assert info["loadings"] == 4 and info["env_steps"] == tr.counters["steps"] and info["sessions"] == 1
+    assert info["cpu_hours"] > 0 and json.loads((model / "info.json").read_text())["loadings"] == 4
+    # the light checkpoint holds no replay buffer (the full one does) ...
+    from hrl import checkpoint as ckpt
+    assert "buffer" in ckpt.load(run / "checkpoints" / "last.pt")["agents"]["ma"]
+    assert "buffer" not in ckpt.load(model / "resume.pt")["agents"]["ma"]
+    # ... and resumes: same networks, counters carried on, buffers empty
+    (run / "fresh" / "checkpoints").mkdir(parents=True)
+    (run / "fresh" / "checkpoints" / "last.pt").write_bytes((model / "resume.pt").read_bytes())
+    tr2 = OptionsTrainer(load_train_config(tiny(run / "fresh", total_loadings=5, checkpoint_every=2)))
+    assert tr2.restore()
+    assert tr2.counters["loadings"] == 4 and len(tr2.ma.buffer) == 0
+    for a, b in zip(tr.ma.actor.parameters(), tr2.ma.actor.parameters()):
+        assert np.array_equal(a.detach().numpy(), b.detach().numpy())
+    # the shipped policy is a loading controller
+    ctl = load_loading_controller(f"sac:{model}")
+    env = tr.env
+    obs, _ = env.reset(seed=0, options={"target_y": 0.0})
+    ctl.reset(0.0)
+    assert env.action_space.contains(np.asarray(ctl.act(obs), np.float32))
+
+
+def test_export_of_a_missing_run_names_it(tmp_path, capsys):
+    assert main([str(tmp_path / "nope"), str(tmp_path / "m")]) == 2
+    assert "checkpoints/last.pt" in capsys.readouterr().err
