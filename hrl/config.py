@@ -132,6 +132,8 @@ class TrainConfig:
     train_mpa: bool = False
     ma_deterministic_when_frozen: bool = True
     init_ma: Optional[str] = None     # checkpoint/policy file to start the MA from (stage 2 and 3)
+    init_ma_full: bool = False        # init_ma is a run checkpoint: also take its optimisers, alpha, counters
+                                      # of updates and replay buffers (the run continues that agent's training)
     ma_controller: Optional[str] = None  # a frozen loading controller spec (e.g. alc:...) in place of the SAC MA
     init_mpa: Optional[str] = None
     target_y_range: list[float] = field(default_factory=lambda: [-2.75, 2.75])  # m, used if the env has none
@@ -162,6 +164,7 @@ class TrainConfig:
             require(not (self.train_mpa and self.high_level != "mpa"), "train_mpa needs high_level: mpa")
             require(not (self.ma_controller and (self.train_ma or self.init_ma)),
                     "ma_controller (a frozen scripted MA) excludes train_ma and init_ma")
+        require(not (self.init_ma_full and not self.init_ma), "init_ma_full needs init_ma (a run checkpoint)")
         require(self.pretrain_updates >= 0, "pretrain_updates must be >= 0")
         require(not (self.pretrain_updates and not (self.prior_controller and self.prior_loadings > 0
                                                      and self.ma.sac.prior_fraction > 0)),

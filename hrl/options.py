@@ -54,7 +54,10 @@ class OptionsTrainer(Run):
                            cfg.device, seed=cfg.seed + 100)
             self.agents["mpa"] = self.mpa
         for name, state in init.items():
-            self.agents[name].load_state_dict(state, networks_only=True)
+            full = name == "ma" and cfg.init_ma_full
+            if full and "critics" not in state:
+                raise ValueError(f"init_ma_full: {cfg.init_ma} is a policy file; a run checkpoint is needed")
+            self.agents[name].load_state_dict(state, networks_only=not full)
         # an agent started from a trained one acts with its policy at once (no random warm-up actions)
         self.pretrained = {"ma": bool(cfg.init_ma), "mpa": bool(cfg.init_mpa)}
         self.rng = np.random.default_rng(cfg.seed + 7)   # random positions and pile seeds

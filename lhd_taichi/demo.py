@@ -1,9 +1,11 @@
 """`lhd demo`: the loading demo on the built-in default pile.
 
-The best controller available (the admittance controller until trained policies ship;
-`configs/alc_tuned.yaml` when it exists, else `configs/alc.yaml`) performs a sequence of
-consecutive loadings from one convex pile at the evaluation density (2900 kg/m^3), the dig
-positions chosen by the ALC's position rule. A tqdm bar shows the progress; per loading it
+Controller A of the paper when it is shipped (`models/A/`: the Mucking Position Agent chooses each
+dig position from the drift camera's depth image, the Mucking Agent drives the loading), else the
+admittance controller (`configs/alc_tuned.yaml` when it exists, else `configs/alc.yaml`) with its
+position rule; `--ma SPEC --positions SPEC` (the `lhd eval` controller specs, e.g. `--ma alc`
+`--positions edge`, `--ma sac:models/B --positions random`) pick any other pair. It performs a
+sequence of consecutive loadings from one convex pile at the evaluation density (2900 kg/m^3). A tqdm bar shows the progress; per loading it
 prints mass [t], duration [s], productivity [t/s], energy [MJ], position error [m] and failure.
 Written to `--out` (default out/demo): `frames/frame_NNNNN.png` (Open3D offscreen point-cloud
 rendering of the soil particles, the drift and the loader; matplotlib if Open3D's renderer
@@ -28,6 +30,9 @@ def main(argv: list[str]) -> int | None:
     p.add_argument("--loadings", type=int, default=3)
     p.add_argument("--config", default="env_eval")
     p.add_argument("--alc", default="", help="ALC config (default: configs/alc_tuned.yaml if present, else alc.yaml)")
+    p.add_argument("--ma", default="", help="loading controller spec (default: sac:models/A if shipped, else the ALC)")
+    p.add_argument("--positions", default="", help="position controller spec (default: mpa:models/A if shipped, "
+                   "else the ALC's edge rule)")
     p.add_argument("--frame-every", type=int, default=8, help="render a frame every N control steps (16 Hz)")
     p.add_argument("--size", default="800x450", help="frame size WxH")
     p.add_argument("--seed", type=int, default=0)
@@ -41,7 +46,6 @@ def main(argv: list[str]) -> int | None:
 
     from lhd_common.config import CONFIG_DIR
 
-    from .alc import ALC, load_alc_config
     from .config import load_env_config
     from .envs import MuckingEnv
     from .render import FrameRenderer, depth_png, write_mp4
@@ -50,22 +54,44 @@ def main(argv: list[str]) -> int | None:
     (out / "frames").mkdir(parents=True, exist_ok=True)
     (out / "depth").mkdir(parents=True, exist_ok=True)
     alc_name = a.alc or ("alc_tuned" if (CONFIG_DIR / "alc_tuned.yaml").exists() else "alc")
+    model_a = CONFIG_DIR.parent / "models" / "A"
+    shipped_a = (model_a / "ma_policy.pt").is_file() and (model_a / "mpa_policy.pt").is_file()
+    ma_spec = a.ma or (f"sac:{model_a}" if shipped_a else f"alc:{alc_name}")
+    pos_spec = a.positions or (f"mpa:{model_a}" if shipped_a and not a.ma else f"edge:{alc_name}")
+    if ma_spec == "alc":
+        ma_spec = f"alc:{alc_name}"
     cfg = load_env_config(a.config, {"pile": {"loadings_per_pile": max(a.loadings, 1)}})
-    print(f"lhd demo: controller ALC ({alc_name}), {a.loadings} loadings from a convex pile, density "
+    name = ("controller A (models/A: MPA + MA)" if (ma_spec, pos_spec) == (f"sac:{model_a}", f"mpa:{model_a}")
+            else f"loading {ma_spec}, positions {pos_spec}")
+    print(f"lhd demo: {name}, {a.loadings} loadings from a convex pile, density "
           f"{cfg.pile.eval_density if cfg.evaluation else cfg.pile.density:.0f} kg/m^3; output {out}/", flush=True)
     t0 = time.perf_counter()
     env = MuckingEnv(cfg, seed=a.seed)
     env.reset_pile(pile_shape="convex", seed=a.seed)
     w, h = (int(v) for v in a.size.lower().split("x"))
-    alc = ALC(load_alc_config(alc_name), position_mode="edge", target_range=cfg.target_y_range, seed=a.seed).bind(env)
+    yrange = (-cfg.target_y_range, cfg.target_y_range)
+    # the controllers are resolved by hrl's spec strings (the demo is the one place lhd_taichi uses hrl)
+    from hrl.controllers import load_loading_controller, load_position_controller
+    try:
+        ctl = load_loading_controller(ma_spec)
+        pos = load_position_controller(pos_spec, yrange)
+    except (ValueError, TypeError, FileNotFoundError) as e:
+        print(f"lhd demo: {e}", file=sys.stderr)
+        return 2
+    if hasattr(pos, "seed"):
+        pos.seed(a.seed)
     recs, frame, scenes = [], 0, []
     bar = tqdm(total=a.loadings * cfg.max_steps, desc="loading", unit="step", file=sys.stderr)
     hdr = f"{'#':>2} {'mass [t]':>9} {'duration [s]':>12} {'prod. [t/s]':>11} {'energy [MJ]':>11} {'pos. err [m]':>12} failure"
     tqdm.write(hdr, file=sys.stdout)
     for k in range(a.loadings):
-        y = float(alc.choose_position(env=env)[0]) * cfg.target_y_range
+        if hasattr(pos, "bind"):
+            pos.bind(env)
+        y = float(pos.choose_position(env.position_observation()))
         obs, info = env.reset(seed=a.seed + k, options={"target_y": y})
-        alc.reset(y)
+        if hasattr(ctl, "bind"):
+            ctl.bind(env)
+        ctl.reset(y)
         depth_png(env.position_observation(), out / "depth" / f"mpa_loading_{k + 1}.png", scale=6)
         step = 0
         while True:
@@ -76,7 +102,7 @@ def main(argv: list[str]) -> int | None:
                                f"loading {k + 1} t = {step * cfg.control_dt:.1f} s"))
                 depth_png(obs["depth"], out / "depth" / f"ma_{frame:05d}.png", scale=6)
                 frame += 1
-            obs, r, te, tr, info = env.step(alc.act(obs))
+            obs, r, te, tr, info = env.step(np.asarray(ctl.act(obs), np.float32))
             step += 1
             bar.update(1)
             if te or tr:
@@ -97,7 +123,7 @@ def main(argv: list[str]) -> int | None:
     for f, (pts, boxes, title) in enumerate(tqdm(scenes, desc="rendering", unit="frame", file=sys.stderr)):
         imageio.imwrite(out / "frames" / f"frame_{f:05d}.png", renderer.render(pts, boxes, title=title))
     mp4 = write_mp4(out / "frames", "frame_%05d.png", out / "loading.mp4", fps=max(1, round(16 / a.frame_every)))
-    summary = {"controller": f"ALC ({alc_name})", "renderer": renderer.backend, "renderer_error": renderer.error,
+    summary = {"controller": name, "ma": ma_spec, "positions": pos_spec, "renderer": renderer.backend, "renderer_error": renderer.error,
                "frames": frame, "mp4": mp4, "wall_s": round(time.perf_counter() - t0, 1), "loadings": recs}
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     ok = [r for r in recs if not r["failure"]]

@@ -143,3 +143,18 @@ def test_pretrain_without_a_prior_is_refused(tmp_path, tiny):
     cfg["ma"]["sac"]["bc_weight"] = -1.0
     with pytest.raises(ConfigError, match="bc_weight"):
         load_train_config(cfg)
+
+
+def test_init_ma_full_continues_an_agent_with_its_buffers(tmp_path, tiny):
+    """Controller A's start: the MA takes the earlier run's whole state (buffers, optimisers), the MPA is new."""
+    first = OptionsTrainer(load_train_config(tiny(tmp_path / "b", total_loadings=3, checkpoint_every=3)))
+    first.train()
+    n = len(first.ma.buffer)
+    cfg = tiny(tmp_path / "a", total_loadings=1, checkpoint_every=5, high_level="mpa", train_mpa=True,
+               init_ma=str(tmp_path / "b" / "checkpoints" / "last.pt"), init_ma_full=True)
+    a = OptionsTrainer(load_train_config(cfg))
+    assert len(a.ma.buffer) == n > 0 and a.ma.n_updates == first.ma.n_updates and a.pretrained["ma"]
+    a.train()
+    assert len(a.ma.buffer) > n and len(a.mpa.buffer) == 1
+    with pytest.raises(ConfigError, match="init_ma_full needs init_ma"):
+        load_train_config(tiny(tmp_path / "c", total_loadings=1, init_ma_full=True))

@@ -1,0 +1,26 @@
+# Controller A of the paper: the Mucking Position Agent (MPA) and the Mucking Agent (MA) trained together
+# (stage 3), the MA continuing from controller B's full state (networks, optimisers, alpha, replay and prior
+# buffers: init_ma_full). Stage 2 (the MPA alone above a frozen MA) is skipped for the 2-core budget: the MPA
+# starts from scratch here, one SMDP transition (reward l * s) per loading, 16 updates per loading.
+kind: options
+seed: 13
+out_dir: runs/A
+env: {id: lhd/Mucking-v0, kwargs: {config: env, overrides: {pile: {loadings_per_pile: 1000000}, reward: {energy_penalty: true}}}}
+total_loadings: 2000
+checkpoint_every: 5
+log_every: 200
+high_level: mpa
+train_ma: true
+train_mpa: true
+init_ma: runs/B/checkpoints/last.pt
+init_ma_full: true
+ma:
+  preset: fast
+  sac: {prior_fraction: 0.5, prior_buffer_size: 20000, bc_weight: 0.4, learning_starts: 256,
+        updates_per_step: 1, policy_frequency: 1, buffer_size: 100000}
+mpa:
+  preset: fast
+  sac: {buffer_size: 5000, batch_size: 32, learning_starts: 8, updates_per_step: 16, policy_frequency: 1}
+  net: {image_fc: [128, 128, 128], vector_fc: [], trunk_fc: [128]}
+curriculum:
+  - {until_loadings: 0, loadings_per_pile: 20, max_generation: 2}
