@@ -106,4 +106,6 @@ def loading_record(info: dict, terminated: bool, truncated: bool) -> dict:
     rec = {k: float(info[k]) for k in END_OF_LOADING_KEYS if k != "failure"}
     rec["failure"] = bool(info["failure"])
     rec["terminated"], rec["truncated"] = bool(terminated), bool(truncated)
+    # optional: the env's simulator failed (lhd_taichi: the soil solver's NaN/escape guard), not the controller
+    rec["sim_error"] = bool(info.get("soil_error") or info.get("sim_error"))
     return rec

@@ -14,6 +14,7 @@ COMMANDS = {
     "train": ("hrl.cli:train_main", "train a controller from a config (resumable)"),
     "eval": ("hrl.cli:eval_main", "evaluate a controller with the paper's protocol"),
     "export": ("hrl.export:main", "ship a trained run as a small model directory (models/NAME)"),
+    "compare": ("hrl.compare:main", "controllers' evaluations side by side (table and figures)"),
     "tune-alc": ("lhd_taichi.alc_tuning:main", "tune the admittance controller in simulation"),
 }
 BENCHES = {

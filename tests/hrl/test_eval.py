@@ -92,3 +92,24 @@ def test_eval_of_sac_checkpoints(tmp_path, tiny):
     recs = _recs(out)
     assert len(recs) == 4 and len({r["target_y"] for r in recs}) >= 1
     assert (out / "positions_per_pile.png").is_file()
+
+
+def test_compare_puts_controllers_side_by_side(tmp_path):
+    """`lhd compare`: the table's means are the evaluations' own, with energy per tonne and the paper's rows."""
+    from lhd_taichi.cli import main as lhd
+    for name, pos in (("scripted", "fixed:0.0"), ("random", "random")):
+        assert lhd(["eval", "--env", TOY, "--ma", ALC, "--positions", pos, "--loadings", "8",
+                    "--out", str(tmp_path / name), "--no-progress"]) == 0
+    out = tmp_path / "cmp"
+    assert lhd(["compare", f"S={tmp_path / 'scripted'}", f"R={tmp_path / 'random'}", "--out", str(out)]) == 0
+    md = (out / "table.md").read_text()
+    for f in ("mass_scatter.png", "mass_by_sequence.png", "positions_per_pile.png"):
+        assert (out / f).stat().st_size > 0
+    recs = _recs(tmp_path / "random")
+    mass = np.array([r["mass"] for r in recs]) / 1000
+    e_per_t = sum(r["energy"] for r in recs) / 1e6 / mass.sum()
+    row = next(line for line in md.splitlines() if line.startswith("| R |"))
+    assert f"{mass.mean():.2f} ± {mass.std():.2f}" in row and f"{e_per_t:.3f}" in row
+    assert "| A (paper) | 13.2 ± 1.8" in md
+    assert lhd(["compare", "nonsense", "--out", str(out)]) == 2
+    assert lhd(["compare", f"X={tmp_path / 'missing'}", "--out", str(out)]) == 2
