@@ -1,7 +1,9 @@
 # Controller A of the paper: the Mucking Position Agent (MPA) and the Mucking Agent (MA) trained together
 # (stage 3), the MA continuing from controller B's full state (networks, optimisers, alpha, replay and prior
-# buffers: init_ma_full). Stage 2 (the MPA alone above a frozen MA) is skipped for the 2-core budget: the MPA
-# starts from scratch here, one SMDP transition (reward l * s) per loading, 16 updates per loading.
+# buffers: init_ma_full). Stage 2 (the MPA alone above a frozen MA) is replaced, for the 2-core budget, by the
+# same recipe as the MA's: the first 10 loadings dig where the ALC's edge rule says (mpa_prior_controller), those
+# SMDP transitions (reward l * s) are the MPA's prior buffer, 500 behaviour-cloning updates follow, then the
+# MPA chooses itself (SAC, 16 updates per loading, half of each batch from the prior, TD3+BC term).
 kind: options
 seed: 13
 out_dir: runs/A
@@ -20,7 +22,11 @@ ma:
         updates_per_step: 1, policy_frequency: 1, buffer_size: 100000}
 mpa:
   preset: fast
-  sac: {buffer_size: 5000, batch_size: 32, learning_starts: 8, updates_per_step: 16, policy_frequency: 1}
+  sac: {buffer_size: 5000, batch_size: 32, learning_starts: 4, updates_per_step: 16, policy_frequency: 1,
+        prior_fraction: 0.5, prior_buffer_size: 1000, bc_weight: 0.4}
   net: {image_fc: [128, 128, 128], vector_fc: [], trunk_fc: [128]}
+mpa_prior_controller: edge
+mpa_prior_loadings: 10
+mpa_pretrain_updates: 500
 curriculum:
   - {until_loadings: 0, loadings_per_pile: 20, max_generation: 2}

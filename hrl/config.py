@@ -144,6 +144,12 @@ class TrainConfig:
     # after the prior buffer is filled: this many offline updates on it (actor by behaviour cloning, critics
     # by SAC's TD target on the prior data); the MA then acts with its policy at once
     pretrain_updates: int = 0
+    # the MPA learning from a scripted position rule (stage 3): its first mpa_prior_loadings positions are the
+    # rule's (e.g. "edge", the ALC's choice), those SMDP transitions fill the MPA's prior buffer (mpa.sac.prior_fraction
+    # > 0), then mpa_pretrain_updates offline updates clone the rule (bc) before the MPA chooses itself
+    mpa_prior_controller: Optional[str] = None
+    mpa_prior_loadings: int = 0
+    mpa_pretrain_updates: int = 0
     # ppo kind: the rsl-rl OnPolicyRunner config (see configs/train_ppo.yaml)
     ppo: dict[str, Any] = field(default_factory=dict)
     ppo_iterations: int = 0
@@ -165,6 +171,13 @@ class TrainConfig:
             require(not (self.ma_controller and (self.train_ma or self.init_ma)),
                     "ma_controller (a frozen scripted MA) excludes train_ma and init_ma")
         require(not (self.init_ma_full and not self.init_ma), "init_ma_full needs init_ma (a run checkpoint)")
+        require(self.mpa_prior_loadings >= 0 and self.mpa_pretrain_updates >= 0,
+                "mpa_prior_loadings and mpa_pretrain_updates must be >= 0")
+        require(not (self.mpa_prior_controller and not (self.train_mpa and self.mpa.sac.prior_fraction > 0
+                                                         and self.mpa_prior_loadings > 0)),
+                "mpa_prior_controller needs train_mpa, mpa_prior_loadings > 0 and mpa.sac.prior_fraction > 0")
+        require(not (self.mpa_pretrain_updates and not self.mpa_prior_controller),
+                "mpa_pretrain_updates needs mpa_prior_controller")
         require(self.pretrain_updates >= 0, "pretrain_updates must be >= 0")
         require(not (self.pretrain_updates and not (self.prior_controller and self.prior_loadings > 0
                                                      and self.ma.sac.prior_fraction > 0)),

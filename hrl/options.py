@@ -25,7 +25,8 @@ from gymnasium import spaces
 
 from hrl import checkpoint as ckpt
 from hrl.config import Lesson, TrainConfig
-from hrl.envs import check_loading_env, loading_record, make_env, position_space, target_range, to_target
+from hrl.envs import (check_loading_env, from_target, loading_record, make_env, position_space, target_range,
+                      to_target)
 from hrl.sac import SAC
 from hrl.trainer import Run
 
@@ -65,6 +66,11 @@ class OptionsTrainer(Run):
         self.pile_lesson = 0                             # a new lesson starts on a new pile
         self.counters["last_ckpt_loading"] = 0
         self.counters["ma_updates"] = self.counters["mpa_updates"] = 0
+        self.counters["mpa_prior_loadings"] = self.counters["mpa_pretrain_updates"] = 0
+        self.mpa_prior = None  # the scripted position rule the MPA learns from first (mpa_prior_controller)
+        if cfg.mpa_prior_controller:
+            from hrl.controllers import load_position_controller
+            self.mpa_prior = load_position_controller(cfg.mpa_prior_controller, self.yrange, cfg.device)
 
     # ---- curriculum ---------------------------------------------------------------------------------------
     def lesson(self) -> tuple[int, Lesson]:
@@ -75,10 +81,19 @@ class OptionsTrainer(Run):
         return len(self.cfg.curriculum) - 1, self.cfg.curriculum[-1]
 
     # ---- one option = one loading -------------------------------------------------------------------------
+    def from_prior_rule(self) -> bool:
+        return self.mpa_prior is not None and self.counters["mpa_prior_loadings"] < self.cfg.mpa_prior_loadings
+
     def choose(self) -> tuple[np.ndarray, dict | None]:
         if self.mpa is None:
             return self.rng.uniform(-1.0, 1.0, (1,)).astype(np.float32), None
-        codes = self.mpa.encode(self.env.unwrapped.position_observation())
+        image = self.env.unwrapped.position_observation()
+        codes = self.mpa.encode(image)
+        if self.from_prior_rule():
+            if hasattr(self.mpa_prior, "bind"):
+                self.mpa_prior.bind(self.env)
+            y = float(self.mpa_prior.choose_position(image))
+            return np.array([from_target(y, self.yrange)], np.float32), codes
         if self.cfg.train_mpa and not (self.mpa.ready() or self.pretrained["mpa"]):
             return self.mpa.random_action(), codes
         return self.mpa.act(codes, deterministic=not self.cfg.train_mpa), codes
@@ -134,7 +149,13 @@ class OptionsTrainer(Run):
         if self.mpa is not None and cfg.train_mpa:
             nxt_p = self.mpa.encode(env.unwrapped.position_observation())
             self.mpa.observe(p_codes)
-            self.mpa.buffer.add(p_codes, a_hi, rec["mpa_reward"], nxt_p, False)  # truncation, never terminal
+            if self.from_prior_rule():  # the scripted rule's loading: the MPA's prior (demonstration) buffer
+                self.mpa.prior.add(p_codes, a_hi, rec["mpa_reward"], nxt_p, False)
+                c["mpa_prior_loadings"] += 1
+                if not self.from_prior_rule():
+                    self.pretrain_mpa()
+            else:
+                self.mpa.buffer.add(p_codes, a_hi, rec["mpa_reward"], nxt_p, False)  # truncation, never terminal
             if self.mpa.ready():
                 for _ in range(self.mpa.sac.updates_per_step):
                     upd = self.mpa.update()
@@ -195,6 +216,16 @@ class OptionsTrainer(Run):
         self.pretrained["ma"] = True
         self.save()
 
+    def pretrain_mpa(self) -> None:
+        """Offline updates of the MPA on the scripted rule's transitions (behaviour cloning + critic TD)."""
+        c, upd = self.counters, {}
+        for i in range(c["mpa_pretrain_updates"], self.cfg.mpa_pretrain_updates):
+            upd = self.mpa.pretrain_update()
+            c["mpa_pretrain_updates"] = i + 1
+        if upd:
+            self.log({f"mpa_pretrain/{k}": v for k, v in upd.items()}, c["steps"])
+        self.pretrained["mpa"] = True
+
     # ---- checkpoint extras --------------------------------------------------------------------------------
     def extra_state(self) -> dict:
         return {"rng": self.rng.bit_generator.state}
@@ -209,6 +240,8 @@ class OptionsTrainer(Run):
             raise ValueError("kind 'options' needs total_loadings or total_steps > 0")
         if resume:
             self.restore()
+        if self.mpa_prior is not None and not self.from_prior_rule():  # a resumed run past the MPA's prior phase
+            self.pretrain_mpa()
         c["sessions"] = c.get("sessions", 0) + 1  # working sessions (train() calls) this run has taken
         self.open_writer()
         self._clock_start()

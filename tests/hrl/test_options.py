@@ -158,3 +158,32 @@ def test_init_ma_full_continues_an_agent_with_its_buffers(tmp_path, tiny):
     assert len(a.ma.buffer) > n and len(a.mpa.buffer) == 1
     with pytest.raises(ConfigError, match="init_ma_full needs init_ma"):
         load_train_config(tiny(tmp_path / "c", total_loadings=1, init_ma_full=True))
+
+
+def test_mpa_learns_first_from_a_scripted_position_rule(tmp_path, tiny):
+    """mpa_prior_controller: the first loadings' positions are the rule's and go to the MPA's prior buffer; then
+    behaviour cloning pulls the MPA's choice towards the rule's (a fixed position here)."""
+    import torch
+    cfg = tiny(tmp_path / "a", total_loadings=6, checkpoint_every=10, high_level="mpa", train_mpa=True,
+               mpa_prior_controller="fixed:1.5", mpa_prior_loadings=4, mpa_pretrain_updates=600)
+    cfg["mpa"]["sac"].update(prior_fraction=0.5, prior_buffer_size=50, bc_weight=0.4)
+    tr = OptionsTrainer(load_train_config(cfg))
+    ys = []
+    orig = tr.run_loading
+
+    def spy(bar=None):
+        rec = orig(bar)
+        ys.append(rec["target_y"])
+        return rec
+    tr.run_loading = spy
+    tr.train()
+    assert ys[:4] == pytest.approx([1.5] * 4, abs=1e-5)
+    assert len(tr.mpa.prior) == 4 and len(tr.mpa.buffer) == 2
+    assert tr.counters["mpa_pretrain_updates"] == 600 and tr.pretrained["mpa"]
+    img = tr.mpa.encode(tr.env.unwrapped.position_observation())
+    a = float(tr.mpa.act(img, deterministic=True)[0])
+    from hrl.envs import to_target
+    assert abs(to_target(a, tr.yrange) - 1.5) < 0.5, to_target(a, tr.yrange)
+    with pytest.raises(ConfigError, match="mpa_prior_controller needs"):
+        load_train_config(tiny(tmp_path / "b", total_loadings=1, high_level="mpa", train_mpa=True,
+                               mpa_prior_controller="edge", mpa_prior_loadings=2))
