@@ -1,7 +1,7 @@
 # Controller C of the paper: the Mucking Agent WITHOUT the energy penalty (w2 = 0), digging at random
 # positions (stage 1 continued). This project's sample-efficient recipe, because the paper's 30 M steps are
 # ~2000 CPU-hours here (docs/hrl.md): RLPD with admittance-controller (ALC) loadings as the prior buffer,
-# behaviour-cloning pre-training of the actor on them, then SAC fine-tuning with a TD3+BC term.
+# behaviour-cloning pre-training of the actor on them, DAgger rounds, then SAC fine-tuning with a TD3+BC term.
 kind: options
 seed: 12
 out_dir: runs/C
@@ -19,6 +19,11 @@ ma:
 prior_controller: alc:configs/alc.yaml
 prior_loadings: 20
 pretrain_updates: 2000
+# behaviour cloning alone drifts off the demonstrations' states and stalls in the pile (docs/results.md):
+# two DAgger rounds of 6 loadings, the ALC acting at half of the steps, each followed by 2000 more updates
+dagger_rounds: 2
+dagger_loadings: 6
+dagger_beta: 0.5
 # the paper's lessons (10 -> 15 -> 20 loadings per pile, generations 0 -> 2), shortened to this budget
 curriculum:
   - {until_loadings: 60,  loadings_per_pile: 10, max_generation: 0}

@@ -144,6 +144,13 @@ class TrainConfig:
     # after the prior buffer is filled: this many offline updates on it (actor by behaviour cloning, critics
     # by SAC's TD target on the prior data); the MA then acts with its policy at once
     pretrain_updates: int = 0
+    # DAgger-style rounds after pre-training (Ross et al. 2011): each round runs dagger_loadings loadings in which
+    # every control step executes the prior controller's action with probability dagger_beta, else the MA's
+    # deterministic one; the controller's steps (states the cloned policy leads to, the expert's action) go to
+    # the prior buffer, the MA's to the online buffer; then pretrain_updates more offline updates
+    dagger_rounds: int = 0
+    dagger_loadings: int = 0
+    dagger_beta: float = 0.5
     # the MPA learning from a scripted position rule (stage 3): its first mpa_prior_loadings positions are the
     # rule's (e.g. "edge", the ALC's choice), those SMDP transitions fill the MPA's prior buffer (mpa.sac.prior_fraction
     # > 0), then mpa_pretrain_updates offline updates clone the rule (bc) before the MPA chooses itself
@@ -179,6 +186,10 @@ class TrainConfig:
         require(not (self.mpa_pretrain_updates and not self.mpa_prior_controller),
                 "mpa_pretrain_updates needs mpa_prior_controller")
         require(self.pretrain_updates >= 0, "pretrain_updates must be >= 0")
+        require(self.dagger_rounds >= 0 and self.dagger_loadings >= 0, "dagger_rounds and dagger_loadings must be >= 0")
+        require(0.0 < self.dagger_beta <= 1.0, f"dagger_beta must be in (0, 1], got {self.dagger_beta}")
+        require(not (self.dagger_rounds and not (self.pretrain_updates and self.dagger_loadings)),
+                "dagger_rounds needs pretrain_updates > 0 and dagger_loadings > 0")
         require(not (self.pretrain_updates and not (self.prior_controller and self.prior_loadings > 0
                                                      and self.ma.sac.prior_fraction > 0)),
                 "pretrain_updates needs a prior: prior_controller, prior_loadings > 0 and ma.sac.prior_fraction > 0")

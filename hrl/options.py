@@ -196,25 +196,75 @@ class OptionsTrainer(Run):
                 obs, r, term, trunc, _ = self.env.step(a)
                 nxt = ma.encode(obs)
                 ma.prior.add(codes, a, r, nxt, term)
+                self.counters["prior_steps"] = self.counters.get("prior_steps", 0) + 1
                 codes, done = nxt, bool(term or trunc)
         self.pile_loadings = 0
         return len(ma.prior)
 
     def pretrain(self) -> None:
-        """Offline updates on the prior buffer (behaviour cloning + critic TD), once per run (kept in the counters)."""
-        n, c = self.cfg.pretrain_updates, self.counters
-        if n <= 0 or c.get("pretrain_updates", 0) >= n:
-            if c.get("pretrain_updates", 0) >= n > 0:
-                self.pretrained["ma"] = True
+        """The offline phase, once per run (resumable at round boundaries, kept in the counters): updates on
+        the prior buffer (behaviour cloning + critic TD), then DAgger rounds each followed by more updates."""
+        cfg, c = self.cfg, self.counters
+        n = cfg.pretrain_updates
+        if n <= 0:
             return
-        upd = {}
-        for i in range(c.get("pretrain_updates", 0), n):
-            upd = self.ma.pretrain_update()
-            if (i + 1) % 100 == 0 or i + 1 == n:
-                self.log({f"pretrain/{k}": v for k, v in upd.items()}, i + 1)
-        c["pretrain_updates"] = n
+        self._pretrain_to(n)
+        for r in range(c.get("dagger_round", 0), cfg.dagger_rounds):
+            recs = [self.mixed_loading() for _ in range(cfg.dagger_loadings)]
+            self.log({"dagger/mass_t": float(np.mean([x["mass"] for x in recs])) / 1000.0,
+                      "dagger/failure": float(np.mean([x["failure"] for x in recs])),
+                      "dagger/prior_size": len(self.ma.prior)}, r + 1)
+            self._pretrain_to(n * (r + 2))
+            c["dagger_round"] = r + 1
+            self.save()
         self.pretrained["ma"] = True
-        self.save()
+
+    def _pretrain_to(self, target: int) -> None:
+        c, upd = self.counters, {}
+        start = c.get("pretrain_updates", 0)
+        for i in range(start, target):
+            upd = self.ma.pretrain_update()
+            if (i + 1) % 100 == 0 or i + 1 == target:
+                self.log({f"pretrain/{k}": v for k, v in upd.items()}, i + 1)
+        c["pretrain_updates"] = max(start, target)
+        if target > start:
+            self.save()
+
+    def mixed_loading(self) -> dict:
+        """One DAgger loading: the prior controller (always stepped, so its state machine follows the loading)
+        acts with probability dagger_beta per step, the MA's mean action otherwise."""
+        from hrl.controllers import load_loading_controller
+        cfg, c, env, ma = self.cfg, self.counters, self.env, self.ma
+        if getattr(self, "_expert", None) is None:
+            self._expert = load_loading_controller(cfg.prior_controller, cfg.device)
+        ctl = self._expert
+        if self.pile_loadings == 0 or self.pile_loadings >= cfg.curriculum[0].loadings_per_pile:
+            env.unwrapped.reset_pile(pile_shape=None, max_generation=0, density=cfg.density,
+                                     seed=int(self.rng.integers(2**31)))
+            self.pile_loadings = 0
+        y = to_target(float(self.rng.uniform(-1, 1)), self.yrange)
+        obs, _ = env.reset(seed=int(self.rng.integers(2**31)), options={"target_y": y})
+        if hasattr(ctl, "bind"):
+            ctl.bind(env)
+        ctl.reset(y)
+        codes, done, info, n_exp = ma.encode(obs), False, {}, 0
+        while not done:
+            a_exp = np.asarray(ctl.act(obs), np.float32)
+            expert = bool(self.rng.random() < cfg.dagger_beta)
+            a = a_exp if expert else ma.act(codes, deterministic=True)
+            ma.observe(codes)
+            obs, r, term, trunc, info = env.step(a)
+            nxt = ma.encode(obs)
+            (ma.prior if expert else ma.buffer).add(codes, a, r, nxt, term)
+            n_exp += expert
+            c["dagger_steps"] = c.get("dagger_steps", 0) + 1
+            codes, done = nxt, bool(term or trunc)
+        self.pile_loadings += 1
+        c["dagger_loadings"] = c.get("dagger_loadings", 0) + 1
+        rec = loading_record(info, term, trunc)
+        print(f"dagger loading {c['dagger_loadings']}: {rec['mass'] / 1000:.2f} t, {rec['duration']:.1f} s, "
+              f"failure {rec['failure']}, expert steps {n_exp}", flush=True)
+        return rec
 
     def pretrain_mpa(self) -> None:
         """Offline updates of the MPA on the scripted rule's transitions (behaviour cloning + critic TD)."""
