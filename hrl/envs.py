@@ -107,5 +107,8 @@ def loading_record(info: dict, terminated: bool, truncated: bool) -> dict:
     rec["failure"] = bool(info["failure"])
     rec["terminated"], rec["truncated"] = bool(terminated), bool(truncated)
     # optional: the env's simulator failed (lhd_taichi: the soil solver's NaN/escape guard), not the controller
-    rec["sim_error"] = bool(info.get("soil_error") or info.get("sim_error"))
+    err = info.get("soil_error") or info.get("sim_error")
+    rec["sim_error"] = bool(err)
+    if err:
+        rec["sim_error_message"] = str(err)[:400]
     return rec

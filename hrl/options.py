@@ -263,7 +263,8 @@ class OptionsTrainer(Run):
         c["dagger_loadings"] = c.get("dagger_loadings", 0) + 1
         rec = loading_record(info, term, trunc)
         print(f"dagger loading {c['dagger_loadings']}: {rec['mass'] / 1000:.2f} t, {rec['duration']:.1f} s, "
-              f"failure {rec['failure']}, expert steps {n_exp}", flush=True)
+              f"failure {rec['failure']}, expert steps {n_exp}" + (f" ({rec['sim_error_message']})" if rec["sim_error"] else ""),
+              flush=True)
         return rec
 
     def pretrain_mpa(self) -> None:
