@@ -35,11 +35,17 @@ def read_scalars(tb_dir: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """All scalar series of a TensorBoard log directory: tag -> (steps, values), in step order."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
     out: dict[str, list] = {}
-    for f in sorted(Path(tb_dir).glob("events.out.tfevents.*")):
+    # one file per (resumed) process, in time order: a later file's first step of a tag orphans the earlier
+    # files' events at or after it (a killed run's steps after its last checkpoint, as TensorBoard's purge)
+    files = sorted(Path(tb_dir).glob("events.out.tfevents.*"), key=lambda f: (int(f.name.split(".")[3]), f.name))
+    for f in files:
         acc = EventAccumulator(str(f), size_guidance={"scalars": 0})
         acc.Reload()
         for tag in acc.Tags().get("scalars", []):
-            out.setdefault(tag, []).extend((e.step, e.value) for e in acc.Scalars(tag))
+            ev = [(e.step, e.value) for e in acc.Scalars(tag)]
+            if ev:
+                first = min(sv[0] for sv in ev)
+                out[tag] = [sv for sv in out.get(tag, []) if sv[0] < first] + ev
     res = {}
     for tag, ev in out.items():
         ev.sort(key=lambda sv: sv[0])
