@@ -19,6 +19,7 @@ ma:
 prior_controller: alc:configs/alc.yaml
 prior_loadings: 20
 pretrain_updates: 2000
+pretrain_final_updates: 1500
 # behaviour cloning alone drifts off the demonstrations' states and stalls in the pile (docs/results.md):
 # two DAgger rounds of 6 loadings, the ALC acting at half of the steps, each followed by 2000 more updates
 dagger_rounds: 2

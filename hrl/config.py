@@ -149,6 +149,7 @@ class TrainConfig:
     # deterministic one; the controller's steps (states the cloned policy leads to, the expert's action) go to
     # the prior buffer, the MA's to the online buffer; then pretrain_updates more offline updates
     dagger_rounds: int = 0
+    pretrain_final_updates: int = 0   # offline updates after the last DAgger round (on top of pretrain_updates each)
     dagger_loadings: int = 0
     dagger_beta: float = 0.5
     # the MPA learning from a scripted position rule (stage 3): its first mpa_prior_loadings positions are the
@@ -186,6 +187,7 @@ class TrainConfig:
         require(not (self.mpa_pretrain_updates and not self.mpa_prior_controller),
                 "mpa_pretrain_updates needs mpa_prior_controller")
         require(self.pretrain_updates >= 0, "pretrain_updates must be >= 0")
+        require(self.pretrain_final_updates >= 0, "pretrain_final_updates must be >= 0")
         require(self.dagger_rounds >= 0 and self.dagger_loadings >= 0, "dagger_rounds and dagger_loadings must be >= 0")
         require(0.0 < self.dagger_beta <= 1.0, f"dagger_beta must be in (0, 1], got {self.dagger_beta}")
         require(not (self.dagger_rounds and not (self.pretrain_updates and self.dagger_loadings)),

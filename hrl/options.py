@@ -217,6 +217,7 @@ class OptionsTrainer(Run):
             self._pretrain_to(n * (r + 2))
             c["dagger_round"] = r + 1
             self.save()
+        self._pretrain_to(n * (cfg.dagger_rounds + 1) + cfg.pretrain_final_updates)
         self.pretrained["ma"] = True
 
     def _pretrain_to(self, target: int) -> None:

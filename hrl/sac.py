@@ -143,10 +143,16 @@ class SAC:
         if self.n_updates % s.policy_frequency == 0:
             a, logp, det = self.actor.sample(obs)
             n_prior = int(b.get("n_prior", 0))
-            if bc_only:  # offline pre-training: imitate the prior controller (the entropy term keeps sigma open)
+            if bc_only:
+                # offline pre-training: both the mean action and a sampled (reparameterised) action imitate the
+                # prior controller, so sigma shrinks to what the clone can afford; the online phase's entropy
+                # tuning opens it again. (An entropy bonus here instead drove sigma to the squashed Gaussian's
+                # widest, near-uniform spread, and the first online loadings failed on that noise.)
                 bc = self.bc_loss(det, actions, n_prior)
-                actor_loss = bc + alpha * logp.mean()
+                bc_sampled = self.bc_loss(a, actions, n_prior)
+                actor_loss = bc + bc_sampled
                 info["loss/bc"] = bc.item()
+                info["loss/bc_sampled"] = bc_sampled.item()
             else:
                 q_pi = torch.min(torch.cat([q(obs, a) for q in self.critics], dim=1), dim=1, keepdim=True)[0]
                 actor_loss = (alpha * logp - q_pi).mean()

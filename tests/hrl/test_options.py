@@ -118,13 +118,19 @@ def test_bc_pretraining_imitates_the_prior_controller(tmp_path, tiny):
             _, _, det = tr.ma.actor.sample(tr.ma._inputs(b["obs"]))
         return float(((det.numpy() - b["actions"]) ** 2).sum(-1).mean())
 
-    cfg["pretrain_updates"] = 300
+    cfg["pretrain_updates"] = 600
     cfg["out_dir"] = str(tmp_path / "bc2")
     tr = OptionsTrainer(load_train_config(cfg))
     tr.train()
-    assert tr.counters["pretrain_updates"] == 300 and tr.pretrained["ma"]
+    assert tr.counters["pretrain_updates"] == 600 and tr.pretrained["ma"]
     before, after = bc_error(untrained), bc_error(tr)
     assert after < 0.25 * before, (before, after)
+    # the clone's spread fits its error: its sampled actions stay near the controller's (an entropy bonus in
+    # pre-training once drove sigma to a near-uniform spread, and the first online loadings failed on it)
+    b = untrained.ma.prior.sample(256)
+    with torch.no_grad():
+        sampled, _, _ = tr.ma.actor.sample(tr.ma._inputs(b["obs"]))
+    assert float(((sampled.numpy() - b["actions"]) ** 2).sum(-1).mean()) < 0.5 * before
     # resume: the offline phase is not run again
     cfg["total_loadings"] = 2
     tr2 = OptionsTrainer(load_train_config(cfg))
