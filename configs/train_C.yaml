@@ -15,11 +15,16 @@ train_mpa: false
 ma:
   preset: fast
   sac: {prior_fraction: 0.5, prior_buffer_size: 20000, bc_weight: 0.4, learning_starts: 256,
-        updates_per_step: 1, policy_frequency: 1, buffer_size: 100000}
+        updates_per_step: 1, policy_frequency: 1, buffer_size: 100000,
+        target_entropy: -8.0}
 prior_controller: alc:configs/alc.yaml
 prior_loadings: 20
 pretrain_updates: 2000
 pretrain_final_updates: 1500
+# online: alpha restarts at 0.005 with a target entropy of -8 (exploration noise of a few % of the command range),
+# and the critics learn the clone's values for 1500 updates before the actor moves
+alpha_after_pretrain: 0.005
+actor_warmup_updates: 1500
 # behaviour cloning alone drifts off the demonstrations' states and stalls in the pile (docs/results.md):
 # two DAgger rounds of 6 loadings, the ALC acting at half of the steps, each followed by 2000 more updates
 dagger_rounds: 2

@@ -150,6 +150,11 @@ class TrainConfig:
     # the prior buffer, the MA's to the online buffer; then pretrain_updates more offline updates
     dagger_rounds: int = 0
     pretrain_final_updates: int = 0   # offline updates after the last DAgger round (on top of pretrain_updates each)
+    # the online phase after pre-training: alpha restarts here (the soft-Q entropy term of a near-deterministic
+    # clone otherwise outweighs the task reward), and the first actor_warmup_updates online updates train the
+    # critics only (the clone acts unchanged while the critics learn its values)
+    alpha_after_pretrain: Optional[float] = None
+    actor_warmup_updates: int = 0
     dagger_loadings: int = 0
     dagger_beta: float = 0.5
     # the MPA learning from a scripted position rule (stage 3): its first mpa_prior_loadings positions are the
@@ -187,6 +192,8 @@ class TrainConfig:
         require(not (self.mpa_pretrain_updates and not self.mpa_prior_controller),
                 "mpa_pretrain_updates needs mpa_prior_controller")
         require(self.pretrain_updates >= 0, "pretrain_updates must be >= 0")
+        require(self.alpha_after_pretrain is None or self.alpha_after_pretrain > 0, "alpha_after_pretrain must be > 0")
+        require(self.actor_warmup_updates >= 0, "actor_warmup_updates must be >= 0")
         require(self.pretrain_final_updates >= 0, "pretrain_final_updates must be >= 0")
         require(self.dagger_rounds >= 0 and self.dagger_loadings >= 0, "dagger_rounds and dagger_loadings must be >= 0")
         require(0.0 < self.dagger_beta <= 1.0, f"dagger_beta must be in (0, 1], got {self.dagger_beta}")

@@ -132,7 +132,7 @@ class OptionsTrainer(Run):
                 ma.buffer.add(codes, a, r, nxt, term)
                 if ma.ready():
                     for _ in range(ma.sac.updates_per_step):
-                        upd = ma.update()
+                        upd = ma.update(update_actor=c["ma_updates"] >= cfg.actor_warmup_updates)
                         c["ma_updates"] += 1
                     if c["steps"] % cfg.log_every == 0:
                         self.log({f"ma/{k}": v for k, v in upd.items()}, c["steps"])
@@ -218,6 +218,9 @@ class OptionsTrainer(Run):
             c["dagger_round"] = r + 1
             self.save()
         self._pretrain_to(n * (cfg.dagger_rounds + 1) + cfg.pretrain_final_updates)
+        if cfg.alpha_after_pretrain and not c.get("alpha_reset"):
+            self.ma.set_alpha(cfg.alpha_after_pretrain)
+            c["alpha_reset"] = 1
         self.pretrained["ma"] = True
 
     def _pretrain_to(self, target: int) -> None:

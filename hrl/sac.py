@@ -110,6 +110,10 @@ class SAC:
         b["n_prior"] = self.sac.batch_size
         return self.update(b, bc_only=True)
 
+    def set_alpha(self, alpha: float) -> None:
+        with torch.no_grad():
+            self.log_alpha.fill_(float(np.log(alpha)))
+
     def bc_loss(self, det_actions: torch.Tensor, actions: torch.Tensor, n_prior: int) -> torch.Tensor:
         """TD3+BC's behaviour-cloning term: squared error of the deterministic action on the prior rows,
         in normalised action units (the rows are the batch's last n_prior)."""
@@ -117,7 +121,7 @@ class SAC:
         err = (det_actions[rows] - actions[rows]) / self.actor.action_scale
         return err.pow(2).sum(-1).mean()
 
-    def update(self, batch: dict | None = None, bc_only: bool = False) -> dict[str, float]:
+    def update(self, batch: dict | None = None, bc_only: bool = False, update_actor: bool = True) -> dict[str, float]:
         s = self.sac
         b = self.sample_batch() if batch is None else batch
         obs, next_obs = self._inputs(b["obs"]), self._inputs(b["next_obs"])
@@ -140,7 +144,7 @@ class SAC:
         self.n_updates += 1
         info = {"loss/critic": critic_loss.item(), "q/mean": qs[0].mean().item(), "alpha": float(alpha)}
 
-        if self.n_updates % s.policy_frequency == 0:
+        if update_actor and self.n_updates % s.policy_frequency == 0:
             a, logp, det = self.actor.sample(obs)
             n_prior = int(b.get("n_prior", 0))
             if bc_only:

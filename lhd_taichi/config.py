@@ -116,6 +116,10 @@ class EnvConfig:
     end_hold_time: float = 0.25           # s, held still for this long
     end_still_speed: float = 0.05         # m/s (cylinders, vehicle) below which the bucket counts as still
     depth_dtype: str = "float32"          # "float32" in [0, 1] or "uint8" in [0, 255]
+    # joystick deadband of the throttle, lift and tilt commands (|a| below it is 0, the rest rescaled to [0, 1]):
+    # as on real machine controls, a near-zero command holds; without it a learned policy's -0.02 throttle at
+    # the end state crept the 50 t machine backwards and it never held still (docs/results.md)
+    command_deadband: float = 0.05
     scalar_scale: list[float] = field(default_factory=lambda: [
         1.0, 1.0, 1.0,          # lift, tilt, steer cylinder strokes (m)
         10.0, 10.0, 10.0,       # cylinder velocities (m/s) -> x10
@@ -144,6 +148,7 @@ class EnvConfig:
         require(self.max_duration > self.control_dt, "'max_duration' must exceed one control step")
         require(self.capacity > 0, "'capacity' must be > 0")
         require(self.frame_stack >= 1, "'frame_stack' must be >= 1")
+        require(0.0 <= self.command_deadband < 0.5, f"'command_deadband' must be in [0, 0.5), got {self.command_deadband}")
         require(self.target_y_range >= 0, "'target_y_range' must be >= 0")
         require(0 < self.end_tilt_fraction <= 1, "'end_tilt_fraction' must be in (0, 1]")
         require(self.depth_dtype in ("float32", "uint8"), f"'depth_dtype' must be float32 or uint8, got {self.depth_dtype}")

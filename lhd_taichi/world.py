@@ -93,6 +93,13 @@ def pile_surface_at(shape, x, y, crest, drift, toe_x, face_slope_deg, relief):
     return np.clip(np.minimum(face, crest * f[shape]), 0.0, None)
 
 
+def apply_deadband(a: np.ndarray, d: float) -> np.ndarray:
+    """Joystick deadband: |a| <= d -> 0, the rest rescaled linearly so that +-1 stays +-1."""
+    if d <= 0:
+        return a
+    return np.sign(a) * np.maximum(np.abs(a) - d, 0.0) / (1.0 - d)
+
+
 class CoupledWorld:
     """N coupled environments; implements the world protocol of `lhd_taichi.core`."""
 
@@ -308,6 +315,7 @@ class CoupledWorld:
     # ------------------------------------------------------------------ stepping
     def _commands(self, a: np.ndarray) -> tuple[float, float, float, float]:
         a = np.clip(np.asarray(a, float), -1, 1)
+        a[:3] = apply_deadband(a[:3], self.cfg.command_deadband)  # throttle, lift, tilt (not the steering)
         v = np.where(a[1:] >= 0, a[1:] * self._vmax[0], a[1:] * self._vmax[1])
         return float(a[0]), float(v[0]), float(v[1]), float(v[2])
 
