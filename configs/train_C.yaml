@@ -26,10 +26,14 @@ pretrain_final_updates: 1500
 alpha_after_pretrain: 0.005
 actor_warmup_updates: 1500
 # behaviour cloning alone drifts off the demonstrations' states and stalls in the pile (docs/results.md):
-# two DAgger rounds of 6 loadings, the ALC acting at half of the steps, each followed by 2000 more updates
-dagger_rounds: 2
+# four DAgger rounds of 6 loadings (cut at 20 s), the ALC acting at a share beta of the steps, each followed by
+# 2000 more updates. beta = 0.5 * 0.7071^r (0.5, 0.35, 0.25, 0.18); this run's rounds 0 and 1 ran at 0.5 (the
+# decay was added after them, when the clone still stalled in the pile on its own)
+dagger_rounds: 4
 dagger_loadings: 6
 dagger_beta: 0.5
+dagger_beta_decay: 0.7071
+dagger_max_steps: 320
 # the paper's lessons (10 -> 15 -> 20 loadings per pile, generations 0 -> 2), shortened to this budget
 curriculum:
   - {until_loadings: 60,  loadings_per_pile: 10, max_generation: 0}

@@ -157,6 +157,9 @@ class TrainConfig:
     actor_warmup_updates: int = 0
     dagger_loadings: int = 0
     dagger_beta: float = 0.5
+    dagger_beta_decay: float = 1.0    # round r mixes with dagger_beta * dagger_beta_decay**r (DAgger's beta_i = p^i)
+    dagger_max_steps: int = 0         # >0: a DAgger loading is cut after this many control steps (a stalled clone's
+                                      # hundreds of identical stuck states add little but cost minutes)
     # the MPA learning from a scripted position rule (stage 3): its first mpa_prior_loadings positions are the
     # rule's (e.g. "edge", the ALC's choice), those SMDP transitions fill the MPA's prior buffer (mpa.sac.prior_fraction
     # > 0), then mpa_pretrain_updates offline updates clone the rule (bc) before the MPA chooses itself
@@ -197,6 +200,8 @@ class TrainConfig:
         require(self.pretrain_final_updates >= 0, "pretrain_final_updates must be >= 0")
         require(self.dagger_rounds >= 0 and self.dagger_loadings >= 0, "dagger_rounds and dagger_loadings must be >= 0")
         require(0.0 < self.dagger_beta <= 1.0, f"dagger_beta must be in (0, 1], got {self.dagger_beta}")
+        require(0.0 < self.dagger_beta_decay <= 1.0, f"dagger_beta_decay must be in (0, 1], got {self.dagger_beta_decay}")
+        require(self.dagger_max_steps >= 0, "dagger_max_steps must be >= 0")
         require(not (self.dagger_rounds and not (self.pretrain_updates and self.dagger_loadings)),
                 "dagger_rounds needs pretrain_updates > 0 and dagger_loadings > 0")
         require(not (self.pretrain_updates and not (self.prior_controller and self.prior_loadings > 0

@@ -210,7 +210,8 @@ class OptionsTrainer(Run):
             return
         self._pretrain_to(n)
         for r in range(c.get("dagger_round", 0), cfg.dagger_rounds):
-            recs = [self.mixed_loading() for _ in range(cfg.dagger_loadings)]
+            beta = cfg.dagger_beta * cfg.dagger_beta_decay ** r
+            recs = [self.mixed_loading(beta) for _ in range(cfg.dagger_loadings)]
             self.log({"dagger/mass_t": float(np.mean([x["mass"] for x in recs])) / 1000.0,
                       "dagger/failure": float(np.mean([x["failure"] for x in recs])),
                       "dagger/prior_size": len(self.ma.prior)}, r + 1)
@@ -234,7 +235,7 @@ class OptionsTrainer(Run):
         if target > start:
             self.save()
 
-    def mixed_loading(self) -> dict:
+    def mixed_loading(self, beta: float) -> dict:
         """One DAgger loading: the prior controller (always stepped, so its state machine follows the loading)
         acts with probability dagger_beta per step, the MA's mean action otherwise."""
         from hrl.controllers import load_loading_controller
@@ -251,10 +252,10 @@ class OptionsTrainer(Run):
         if hasattr(ctl, "bind"):
             ctl.bind(env)
         ctl.reset(y)
-        codes, done, info, n_exp = ma.encode(obs), False, {}, 0
+        codes, done, info, n_exp, steps = ma.encode(obs), False, {}, 0, 0
         while not done:
             a_exp = np.asarray(ctl.act(obs), np.float32)
-            expert = bool(self.rng.random() < cfg.dagger_beta)
+            expert = bool(self.rng.random() < beta)
             a = a_exp if expert else ma.act(codes, deterministic=True)
             ma.observe(codes)
             obs, r, term, trunc, info = env.step(a)
@@ -263,10 +264,17 @@ class OptionsTrainer(Run):
             n_exp += expert
             c["dagger_steps"] = c.get("dagger_steps", 0) + 1
             codes, done = nxt, bool(term or trunc)
+            steps += 1
+            if cfg.dagger_max_steps and steps >= cfg.dagger_max_steps and not done:
+                info = {**info, "mass": float(info.get("loaded_mass", 0.0)), "duration": steps * 0.0625,
+                        "energy": 0.0, "position_error": 0.0, "failure": True, "fill_fraction": 0.0,
+                        "flatness": 0.0}  # cut: recorded as a failed loading (not an env end state)
+                term, trunc = False, True
+                break
         self.pile_loadings += 1
         c["dagger_loadings"] = c.get("dagger_loadings", 0) + 1
         rec = loading_record(info, term, trunc)
-        print(f"dagger loading {c['dagger_loadings']}: {rec['mass'] / 1000:.2f} t, {rec['duration']:.1f} s, "
+        print(f"dagger loading {c['dagger_loadings']} (beta {beta:.3f}): {rec['mass'] / 1000:.2f} t, {rec['duration']:.1f} s, "
               f"failure {rec['failure']}, expert steps {n_exp}" + (f" ({rec['sim_error_message']})" if rec["sim_error"] else ""),
               flush=True)
         return rec
