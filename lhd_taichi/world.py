@@ -142,6 +142,7 @@ class CoupledWorld:
         self._hm_cache: dict[int, Any] = {}
         self.last_substeps = 0
         self.soil_error: list[str | None] = [None] * self.n_envs  # set when the soil failed in an env
+        self.cleared_mass = np.zeros(self.n_envs)  # kg of spill cleared where a reset put the bucket
         self.n_hx = int(math.ceil((self.drift.length - self.soil.x_min) / HEIGHTMAP_DX))
         self.n_hy = int(math.ceil(self.drift.width / HEIGHTMAP_DX))
         self.hx0 = self.drift.length - self.n_hx * HEIGHTMAP_DX
@@ -302,6 +303,14 @@ class CoupledWorld:
         veh.reset(start_pose=(x, y, yaw))
         veh.set_gear(1)
         veh.pop_control_step()
+        # the reset teleports the bucket: soil already lying where it lands (spill at the pile's toe) would sit
+        # inside its plates and be thrown out at the first soil step (blow-ups at 0.5 s into a loading were
+        # measured). Modelling shortcut: that soil is cleared with the bucket's contents (cleared_mass[i]).
+        if self.soil.particle_count(i) > 0:
+            mask = self._in_bucket_mask(i) | self._in_tool_mask(i, margin=self.soil.dx)
+            if mask.any():
+                self.cleared_mass[i] += float(mask.sum()) * self.soil.particle_mass(i)
+                self._remove_particles(i, mask)
         self.soil.disable_tool(i)
         self._t[i] = 0.0
         self._soil_force[i] = 0.0
@@ -410,6 +419,18 @@ class CoupledWorld:
         R = quat_to_matrix(quat)
         local = (x - pos) @ R
         return inside_hull(local, self.hull_eqs)
+
+    def _in_tool_mask(self, i: int, margin: float = 0.0) -> np.ndarray:
+        """Particles inside any of the bucket's plates (oriented boxes), each inflated by `margin` [m]."""
+        x = self._positions(i)
+        pos, quat = self.vehicles[i].bucket_pose()
+        local = (x - pos) @ quat_to_matrix(quat)
+        mask = np.zeros(len(x), dtype=bool)
+        for part in self.tool.parts:
+            q = quat_to_matrix(np.asarray(part.quat, float))
+            p = (local - np.asarray(part.center, float)) @ q
+            mask |= np.all(np.abs(p) <= np.asarray(part.half_extents, float) + margin, axis=1)
+        return mask
 
     def loaded_mass(self, i: int) -> float:
         if self.soil.particle_count(i) == 0:

@@ -145,6 +145,19 @@ def test_alc_loading_mass_and_end_info(env):
     assert info2["loading_index"] == 1 and env.measurements().loaded_mass == 0.0
 
 
+def test_reset_clears_spill_where_the_bucket_lands(env, world, monkeypatch):
+    """A reset teleports the bucket: soil lying inside its plates there is cleared (not thrown out)."""
+    from lhd_common.geometry import quat_to_matrix
+    env.reset(seed=0, options={"target_y": 0.0})
+    pos, quat = world.vehicles[0].bucket_pose()
+    R = quat_to_matrix(quat)
+    part = world.tool.parts[0]
+    pts = np.array([pos + R @ np.asarray(part.center), pos + np.array([-3.0, 0.0, 2.0])])
+    monkeypatch.setattr(world, "_positions", lambda i: pts)
+    assert world._in_tool_mask(0).tolist() == [True, False]
+    assert world._in_tool_mask(0, margin=10.0).tolist() == [True, True]
+
+
 def test_soil_blow_up_ends_loading_and_rebuilds_pile(env, world):
     env.reset_pile(pile_shape="convex", seed=6)
     env.reset(seed=6, options={"target_y": 0.0})
