@@ -19,7 +19,7 @@ init_ma_full: true
 ma:
   preset: fast
   sac: {prior_fraction: 0.5, prior_buffer_size: 20000, bc_weight: 0.4, learning_starts: 256,
-        updates_per_step: 1, policy_frequency: 1, buffer_size: 100000}
+        updates_per_step: 1, policy_frequency: 1, buffer_size: 100000, target_entropy: -8.0}
 mpa:
   preset: fast
   sac: {buffer_size: 5000, batch_size: 32, learning_starts: 4, updates_per_step: 16, policy_frequency: 1,
