@@ -123,7 +123,8 @@ def export(run_dir: str | Path, model_dir: str | Path, title: str | None = None,
             "pretrain_updates": int(c.get("pretrain_updates", 0)),
             "prior_loadings": int(state["config"].get("prior_loadings", 0) or 0),
             "wall_hours": c["wall_s"] / 3600.0, "cpu_hours": c["cpu_s"] / 3600.0,
-            "sessions": int(sessions if sessions is not None else c.get("sessions", 1)),
+            "sessions": int(sessions if sessions is not None else 1),   # working sessions (given by --sessions)
+            "processes": int(c.get("sessions", 1)),  # train() calls: the first start and every --resume
             "note": "wall/CPU hours cover this run only (an init_ma/init_mpa run's predecessors are in their own "
                     "info.json); prior (ALC) loadings are not counted in env_steps"}
     for tag, name in (("loading/mass_t", "mass_t"), ("loading/failure", "failure"), ("loading/energy_MJ", "energy_MJ")):
@@ -140,7 +141,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("run_dir")
     p.add_argument("model_dir")
     p.add_argument("--title")
-    p.add_argument("--sessions", type=int, help="working sessions the run took (default: as counted by the run)")
+    p.add_argument("--sessions", type=int, help="working sessions the run took (default 1; the run itself counts "
+                   "its processes: the first start and every --resume)")
     a = p.parse_args(argv)
     try:
         info = export(a.run_dir, a.model_dir, a.title, a.sessions)

@@ -305,7 +305,7 @@ class OptionsTrainer(Run):
             self.restore()
         if self.mpa_prior is not None and not self.from_prior_rule():  # a resumed run past the MPA's prior phase
             self.pretrain_mpa()
-        c["sessions"] = c.get("sessions", 0) + 1  # working sessions (train() calls) this run has taken
+        c["sessions"] = c.get("sessions", 0) + 1  # processes (train() calls: first start + resumes) of this run
         self.open_writer()
         self._clock_start()
         self.fill_prior()
