@@ -1,6 +1,6 @@
-# Controller A of the paper: the Mucking Position Agent (MPA) and the Mucking Agent (MA) trained together
-# (stage 3), the MA continuing from controller B's full state (networks, optimisers, alpha, replay and prior
-# buffers: init_ma_full). Stage 2 (the MPA alone above a frozen MA) is replaced, for the 2-core budget, by the
+# Controller A of the paper: the Mucking Position Agent (MPA) above controller B's Mucking Agent. The paper's
+# stage 3 trains both together; here the MA is frozen (stage 2 of the paper), because B's own online SAC updates
+# degraded its loadings within 5 loadings of the actor starting to move (docs/results.md). The MPA follows the
 # same recipe as the MA's: the first 10 loadings dig where the ALC's edge rule says (mpa_prior_controller), those
 # SMDP transitions (reward l * s) are the MPA's prior buffer, 500 behaviour-cloning updates follow, then the
 # MPA chooses itself (SAC, 16 updates per loading, half of each batch from the prior, TD3+BC term).
@@ -12,10 +12,9 @@ total_loadings: 2000
 checkpoint_every: 5
 log_every: 200
 high_level: mpa
-train_ma: true
+train_ma: false
 train_mpa: true
 init_ma: runs/B/checkpoints/last.pt
-init_ma_full: true
 ma:
   preset: fast
   sac: {prior_fraction: 0.5, prior_buffer_size: 20000, bc_weight: 0.4, learning_starts: 256,

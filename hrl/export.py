@@ -118,6 +118,10 @@ def export(run_dir: str | Path, model_dir: str | Path, title: str | None = None,
         shutil.copy2(run / "config.yaml", out / "config.yaml")
     c = state["counters"]
     scalars = read_scalars(run / "tb") if (run / "tb").is_dir() else {}
+    # the shipped state is the checkpoint's: drop what a process logged after it and did not checkpoint
+    # (tags on the environment-step axis; the pre-training and DAgger tags have their own axes)
+    scalars = {t: ((st[st <= c["steps"]], v[st <= c["steps"]]) if not t.startswith(("pretrain", "mpa_pretrain", "dagger"))
+                   else (st, v)) for t, (st, v) in scalars.items()}
     info = {"run_dir": str(run), "env_steps": int(c["steps"]), "loadings": int(c["loadings"]),
             "ma_updates": int(c.get("ma_updates", 0)), "mpa_updates": int(c.get("mpa_updates", 0)),
             "pretrain_updates": int(c.get("pretrain_updates", 0)),
