@@ -175,29 +175,11 @@ class OptionsTrainer(Run):
 
     # ---- RLPD: seed the MA's prior buffer with a working controller's loadings ----------------------------
     def fill_prior(self) -> int:
-        from hrl.controllers import load_loading_controller
         ma = self.ma
         if ma.prior is None or not self.cfg.prior_controller or len(ma.prior) > 0:
             return 0
-        ctl = load_loading_controller(self.cfg.prior_controller, self.cfg.device)
-        for i in range(self.cfg.prior_loadings):
-            if i % self.cfg.curriculum[0].loadings_per_pile == 0:
-                self.env.unwrapped.reset_pile(pile_shape=None, max_generation=0, density=self.cfg.density,
-                                              seed=int(self.rng.integers(2**31)))
-            y = to_target(float(self.rng.uniform(-1, 1)), self.yrange)
-            obs, _ = self.env.reset(seed=int(self.rng.integers(2**31)), options={"target_y": y})
-            if hasattr(ctl, "bind"):
-                ctl.bind(self.env)
-            ctl.reset(y)
-            codes, done = ma.encode(obs), False
-            while not done:
-                a = np.asarray(ctl.act(obs), np.float32)
-                ma.observe(codes)  # the vector normaliser must know the prior's observations (BC pre-training)
-                obs, r, term, trunc, _ = self.env.step(a)
-                nxt = ma.encode(obs)
-                ma.prior.add(codes, a, r, nxt, term)
-                self.counters["prior_steps"] = self.counters.get("prior_steps", 0) + 1
-                codes, done = nxt, bool(term or trunc)
+        for _ in range(self.cfg.prior_loadings):
+            self.expert_loading(1.0, counter="prior")
         self.pile_loadings = 0
         return len(ma.prior)
 
@@ -211,7 +193,7 @@ class OptionsTrainer(Run):
         self._pretrain_to(n)
         for r in range(c.get("dagger_round", 0), cfg.dagger_rounds):
             beta = cfg.dagger_beta * cfg.dagger_beta_decay ** r
-            recs = [self.mixed_loading(beta) for _ in range(cfg.dagger_loadings)]
+            recs = [self.expert_loading(beta) for _ in range(cfg.dagger_loadings)]
             self.log({"dagger/mass_t": float(np.mean([x["mass"] for x in recs])) / 1000.0,
                       "dagger/failure": float(np.mean([x["failure"] for x in recs])),
                       "dagger/prior_size": len(self.ma.prior)}, r + 1)
@@ -235,9 +217,11 @@ class OptionsTrainer(Run):
         if target > start:
             self.save()
 
-    def mixed_loading(self, beta: float) -> dict:
-        """One DAgger loading: the prior controller (always stepped, so its state machine follows the loading)
-        acts with probability dagger_beta per step, the MA's mean action otherwise."""
+    def expert_loading(self, beta: float, counter: str = "dagger") -> dict:
+        """One loading with the prior controller: it is stepped every control step (so its state machine follows
+        the loading) and acts with probability beta, the MA's mean action otherwise. beta = 1 is a pure
+        demonstration (fill_prior), beta < 1 a DAgger loading. The controller's steps go to the prior buffer,
+        the MA's to the online one; `counter` names the step/loading counters."""
         from hrl.controllers import load_loading_controller
         cfg, c, env, ma = self.cfg, self.counters, self.env, self.ma
         if getattr(self, "_expert", None) is None:
@@ -255,26 +239,26 @@ class OptionsTrainer(Run):
         codes, done, info, n_exp, steps = ma.encode(obs), False, {}, 0, 0
         while not done:
             a_exp = np.asarray(ctl.act(obs), np.float32)
-            expert = bool(self.rng.random() < beta)
+            expert = beta >= 1.0 or bool(self.rng.random() < beta)
             a = a_exp if expert else ma.act(codes, deterministic=True)
             ma.observe(codes)
             obs, r, term, trunc, info = env.step(a)
             nxt = ma.encode(obs)
             (ma.prior if expert else ma.buffer).add(codes, a, r, nxt, term)
             n_exp += expert
-            c["dagger_steps"] = c.get("dagger_steps", 0) + 1
+            c[f"{counter}_steps"] = c.get(f"{counter}_steps", 0) + 1
             codes, done = nxt, bool(term or trunc)
             steps += 1
             if cfg.dagger_max_steps and steps >= cfg.dagger_max_steps and not done:
-                info = {**info, "mass": float(info.get("loaded_mass", 0.0)), "duration": steps * 0.0625,
+                info = {**info, "mass": float(info.get("loaded_mass", 0.0)), "duration": float(info.get("time", 0.0)),
                         "energy": 0.0, "position_error": 0.0, "failure": True, "fill_fraction": 0.0,
                         "flatness": 0.0}  # cut: recorded as a failed loading (not an env end state)
                 term, trunc = False, True
                 break
         self.pile_loadings += 1
-        c["dagger_loadings"] = c.get("dagger_loadings", 0) + 1
+        c[f"{counter}_loadings"] = c.get(f"{counter}_loadings", 0) + 1
         rec = loading_record(info, term, trunc)
-        print(f"dagger loading {c['dagger_loadings']} (beta {beta:.3f}): {rec['mass'] / 1000:.2f} t, {rec['duration']:.1f} s, "
+        print(f"{counter} loading {c[f'{counter}_loadings']} (beta {beta:.3f}): {rec['mass'] / 1000:.2f} t, {rec['duration']:.1f} s, "
               f"failure {rec['failure']}, expert steps {n_exp}" + (f" ({rec['sim_error_message']})" if rec["sim_error"] else ""),
               flush=True)
         return rec
