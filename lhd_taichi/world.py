@@ -307,7 +307,8 @@ class CoupledWorld:
         # inside its plates and be thrown out at the first soil step (blow-ups at 0.5 s into a loading were
         # measured). Modelling shortcut: that soil is cleared with the bucket's contents (cleared_mass[i]).
         if self.soil.particle_count(i) > 0:
-            mask = self._in_bucket_mask(i) | self._in_tool_mask(i, margin=self.soil.dx)
+            local = self._bucket_local(i)
+            mask = self._in_bucket_mask(i, local) | self._in_tool_mask(i, self.soil.dx, local)
             if mask.any():
                 self.cleared_mass[i] += float(mask.sum()) * self.soil.particle_mass(i)
                 self._remove_particles(i, mask)
@@ -413,19 +414,18 @@ class CoupledWorld:
         x, n = self._x_cache
         return x[i, :int(n[i])].astype(np.float64)
 
-    def _in_bucket_mask(self, i: int) -> np.ndarray:
-        x = self._positions(i)
+    def _bucket_local(self, i: int) -> np.ndarray:
+        """Env i's particle positions in the bucket frame."""
         pos, quat = self.vehicles[i].bucket_pose()
-        R = quat_to_matrix(quat)
-        local = (x - pos) @ R
-        return inside_hull(local, self.hull_eqs)
+        return (self._positions(i) - pos) @ quat_to_matrix(quat)
 
-    def _in_tool_mask(self, i: int, margin: float = 0.0) -> np.ndarray:
+    def _in_bucket_mask(self, i: int, local: np.ndarray | None = None) -> np.ndarray:
+        return inside_hull(self._bucket_local(i) if local is None else local, self.hull_eqs)
+
+    def _in_tool_mask(self, i: int, margin: float = 0.0, local: np.ndarray | None = None) -> np.ndarray:
         """Particles inside any of the bucket's plates (oriented boxes), each inflated by `margin` [m]."""
-        x = self._positions(i)
-        pos, quat = self.vehicles[i].bucket_pose()
-        local = (x - pos) @ quat_to_matrix(quat)
-        mask = np.zeros(len(x), dtype=bool)
+        local = self._bucket_local(i) if local is None else local
+        mask = np.zeros(len(local), dtype=bool)
         for part in self.tool.parts:
             q = quat_to_matrix(np.asarray(part.quat, float))
             p = (local - np.asarray(part.center, float)) @ q
