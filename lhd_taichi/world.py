@@ -31,7 +31,6 @@ material inside the bucket is not drawn (the bucket's boxes are).
 from __future__ import annotations
 
 import hashlib
-import json
 import math
 import os
 from pathlib import Path
@@ -155,16 +154,17 @@ class CoupledWorld:
         return float(self.cfg.pile.toe_x) if self.cfg.pile.toe_x > 0 else float(self.drift.pile_start_x)
 
     def _pile_key(self, shape: str) -> str:
-        rc, mc, pc = self.soil_cfg.resolution, self.soil_cfg.material, self._pile_cfg
-        desc = json.dumps({"v": 4, "lattice": str(getattr(rc, "lattice", "full")), "shape": shape, "dx": rc.dx, "ppc": list(rc.ppc), "E": mc.youngs_modulus,
-                           "nu": mc.poisson_ratio, "phi": mc.friction_angle_deg, "c": mc.cohesion,
-                           "rho": mc.density, "model": mc.model, "mass": pc.mass, "slope": pc.face_slope_deg,
-                           "relief": pc.lateral_relief, "settle": [pc.settle_time, pc.settle_damping, pc.rest_time],
-                           "drift": [self.drift.width, self.drift.height, self.drift.length, self.drift.pile_depth]},
-                          sort_keys=True)
-        if self.cfg.pile.toe_x > 0:
-            desc += f"toe={self.cfg.pile.toe_x}"
-        return f"{self.cfg.preset}_{shape}_{hashlib.sha1(desc.encode()).hexdigest()[:10]}"
+        """Cache name of the world's own settled pile (`pile.toe_x > 0`): soil_mpm's one key
+        (`soil_mpm.piles.pile_cache_key`: the whole soil config, the drift, the soil code) plus
+        the toe and the source of the builder here."""
+        import inspect
+        from soil_mpm.piles import pile_cache_key
+        src = "".join(inspect.getsource(f) for f in (pile_surface, pile_surface_at, CoupledWorld.initial_pile_particles,
+                                                     CoupledWorld._own_settled_pile, CoupledWorld.save_pile))
+        extra = {"builder": "lhd_taichi.world", "toe_x": self._toe_x(),
+                 "builder_source": hashlib.sha1(src.encode()).hexdigest()[:16]}
+        key = pile_cache_key(self.soil.cfg, self.drift, shape, self._pile_cfg.seed, extra)
+        return f"{self.cfg.preset}_{shape}_{key}"
 
     def initial_pile_particles(self, shape: str) -> np.ndarray:
         """Particle positions of an unsettled initial pile of `shape` on the solver's lattice

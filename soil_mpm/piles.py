@@ -13,9 +13,11 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -174,18 +176,63 @@ def load_pile(solver, env: int, path, density: float | None = None) -> dict:
     return meta
 
 
-def cache_key(solver, shape: str, seed: int, cfg: PileConfig) -> str:
-    c = solver.cfg
-    blob = json.dumps({"res": asdict(c.resolution), "mat": asdict(c.material), "pile": asdict(cfg), "shape": shape,
-                       "seed": seed, "drift": asdict(solver.drift), "x_min": solver.x_min,
-                       "gravity": solver.gravity, "v": FORMAT_VERSION, "tool": asdict(c.tool)}, sort_keys=True)
+SOURCE_DIR = Path(__file__).resolve().parent
+
+
+def solver_source_hash() -> str:
+    """sha1 (16 hex) of every .py file under soil_mpm/ (relative path and bytes): any change
+    to the soil code, physics or not, gives new pile-cache keys (settling anew is cheap next
+    to loading a pile settled by other code)."""
+    h = hashlib.sha1()
+    for p in sorted(SOURCE_DIR.rglob("*.py")):
+        if "__pycache__" in p.parts:
+            continue
+        h.update(p.relative_to(SOURCE_DIR).as_posix().encode())
+        h.update(b"\0")
+        h.update(p.read_bytes())
+        h.update(b"\0")
+    return h.hexdigest()[:16]
+
+
+def _taichi_arch() -> str:
+    from . import runtime
+    st = runtime._state
+    return str(st["arch"]) if st else os.environ.get("LHD_TI_ARCH", "cpu")
+
+
+def pile_cache_key(cfg, drift, shape: str, seed: int, extra: Mapping[str, Any] | None = None) -> str:
+    """The one cache key of a settled pile (soil_mpm.piles.default_pile and lhd_taichi's world).
+
+    Hashes the whole resolved soil configuration ``cfg`` (a SoilConfig: material, resolution,
+    tool, sleep, domain incl. gravity, pile settings, and any section added later), the drift
+    geometry, the shape and seed, the Taichi arch, the pile file format and
+    :func:`solver_source_hash`; ``extra`` (JSON-able) adds what a caller's own pile builder
+    depends on. Left out: the preset's name (its content is in ``resolution``) and
+    ``domain.max_particles`` (buffer capacity, it does not shape a pile).
+    Returns 16 hex digits.
+    """
+    c = asdict(cfg)
+    c.pop("preset", None)
+    c.get("domain", {}).pop("max_particles", None)
+    if "pile" in c:
+        c["pile"]["shape"], c["pile"]["seed"] = str(shape), int(seed)
+    blob = json.dumps({"cfg": c, "drift": asdict(drift), "shape": str(shape), "seed": int(seed),
+                       "format": FORMAT_VERSION, "code": solver_source_hash(), "arch": _taichi_arch(),
+                       "extra": extra or {}}, sort_keys=True, default=repr)
     return hashlib.sha1(blob.encode()).hexdigest()[:16]
+
+
+def cache_key(solver, shape: str, seed: int, cfg: PileConfig | None = None) -> str:
+    """:func:`pile_cache_key` of ``solver``'s configuration and drift, with ``cfg`` (default the
+    solver's) as the pile settings."""
+    c = solver.cfg if cfg is None else replace(solver.cfg, pile=cfg)
+    return pile_cache_key(c, solver.drift, shape, seed)
 
 
 def default_pile(solver, env: int = 0, shape: str | None = None, seed: int | None = None,
                  cache_dir: Path | None = None, verbose: bool = False) -> dict:
     """Load a settled default pile into env, generating and settling it (and caching it under
-    .cache/piles, keyed by a hash of the config) when absent. Returns the metadata."""
+    .cache/piles, keyed by :func:`cache_key`: the whole config and the soil code) when absent. Returns the metadata."""
     cfg = solver.cfg.pile
     shape = shape or cfg.shape
     seed = cfg.seed if seed is None else int(seed)
