@@ -21,6 +21,7 @@ import math
 import os
 import shutil
 import sys
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -75,6 +76,29 @@ class Energy:
         return {"tilt": self.tilt, "lift": self.lift, "steer": self.steer, "engine": self.engine, "p_w": self.p_w()}
 
 
+class _Owned:
+    """What a Loader must release: its physics client and its temporary URDF folders. Released
+    by `Loader.close`, when the Loader is collected, or, for one left unclosed, at interpreter exit
+    (a `weakref.finalize` hook runs at exit before the modules are torn down, so pybullet's own
+    `BulletClient.__del__` later finds the client disconnected and does nothing)."""
+
+    __slots__ = ("bc", "dirs")
+
+    def __init__(self):
+        self.bc = None
+        self.dirs: list[str] = []
+
+    def release(self) -> None:
+        bc, self.bc = self.bc, None
+        if bc is not None:
+            try:
+                bc.disconnect()
+            except Exception:
+                pass
+        while self.dirs:
+            shutil.rmtree(self.dirs.pop(), ignore_errors=True)
+
+
 class Loader:
     """The loader and its world. One `BulletClient(DIRECT)` per instance (never the global one).
 
@@ -101,7 +125,10 @@ class Loader:
         self.drift = drift if drift is not None else load_drift()
         cfg = self.cfg
         self.dt = cfg.dt
+        self._owned = _Owned()
+        self._finalizer = weakref.finalize(self, self._owned.release)  # holds no reference to self
         self.urdf_path, self.mass_layout = write_urdf(cfg)
+        self._owned.dirs.append(os.path.dirname(self.urdf_path))
         self.tool = bucket_tool_geometry(cfg)
         self.bucket_volume = bucket_volume(cfg)
         h, ch = cfg.hydraulics, cfg.chassis
@@ -123,6 +150,7 @@ class Loader:
         self.drivetrain = Drivetrain(cfg)
         with _quiet_stdout():  # the C library prints "argv[0]=" on connect; keep stdout for JSON
             self.bc = bullet_client.BulletClient(connection_mode=p.DIRECT)
+        self._owned.bc = self.bc
         cid = self.bc._client
         # bound raw functions: BulletClient's __getattr__ builds a partial on every call
         self._p_step = functools.partial(p.stepSimulation, physicsClientId=cid)
@@ -162,6 +190,7 @@ class Loader:
         z = cfg.chassis.waist_height - sag + 0.005  # tyres settle onto the floor
         if not self.urdf_path or not os.path.exists(self.urdf_path):  # removed (close, tmp cleaning)
             self.urdf_path, self.mass_layout = write_urdf(self.cfg)
+            self._owned.dirs.append(os.path.dirname(self.urdf_path))
         self.body = bc.loadURDF(self.urdf_path, [x, y, z], bc.getQuaternionFromEuler([0, 0, yaw]),
                                 flags=bc.URDF_USE_INERTIA_FROM_FILE)
         names = {bc.getJointInfo(self.body, j)[12].decode(): j for j in range(bc.getNumJoints(self.body))}
@@ -651,18 +680,10 @@ class Loader:
         return cid
 
     def close(self) -> None:
-        """Disconnect the physics client and remove the temporary URDF."""
-        bc = getattr(self, "bc", None)
-        if bc is not None:
-            try:
-                bc.disconnect()
-            except Exception:
-                pass
-            self.bc = None
-        path = getattr(self, "urdf_path", None)
-        if path:
-            shutil.rmtree(os.path.dirname(path), ignore_errors=True)
-            self.urdf_path = None
-
-    def __del__(self):
-        self.close()
+        """Disconnect the physics client and remove the temporary URDF (idempotent). A Loader
+        left unclosed is released when collected or at interpreter exit, quietly."""
+        fin = getattr(self, "_finalizer", None)
+        if fin is not None:
+            fin()  # _Owned.release, once
+        self.bc = None
+        self.urdf_path = None
