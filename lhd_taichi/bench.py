@@ -29,10 +29,14 @@ def _cpu_info() -> dict:
     return {"cpus": os.cpu_count(), "load_avg_1m_start": round(os.getloadavg()[0], 2)}
 
 
-def _run_env(env_or_venv, warmup: int, steps: int, batched: bool, seed: int) -> tuple[float, int]:
+def _run_env(env_or_venv, warmup: int, steps: int, batched: bool, seed: int, prof=None) -> tuple[float, int]:
     """Reset, drive `warmup` untimed control steps under the ALC (to the pile), then time `steps`
-    more (the dig), resetting any loading that ends. Returns (wall seconds, env steps timed)."""
+    more (the dig), resetting any loading that ends. Returns (wall seconds, env steps timed).
+    With a `PhaseProfiler` it is reset and enabled for the timed steps (the ALC's own time goes
+    to the phase "policy")."""
     from .alc import ALC
+    from .profiling import NULL_PROFILER
+    prof = prof or NULL_PROFILER
     envs = env_or_venv.envs if batched else [env_or_venv]
     if batched:
         env_or_venv.reset(seed=seed, options={"target_y": 0.0})
@@ -44,15 +48,29 @@ def _run_env(env_or_venv, warmup: int, steps: int, batched: bool, seed: int) -> 
     t0 = None
     for k in range(warmup + steps):
         if k == warmup:
+            prof.reset()
+            prof.enabled = prof is not NULL_PROFILER
             t0 = time.perf_counter()
         if batched:
-            env_or_venv.step(np.stack([a.act(None) for a in alcs]))  # SAME_STEP autoreset inside
+            with prof("policy"):
+                act = np.stack([a.act(None) for a in alcs])
+            env_or_venv.step(act)  # SAME_STEP autoreset inside
         else:
-            obs, r, te, tr, info = env_or_venv.step(alcs[0].act(None))
+            with prof("policy"):
+                act = alcs[0].act(None)
+            obs, r, te, tr, info = env_or_venv.step(act)
             if te or tr:
-                env_or_venv.reset()
+                with prof("reset"):
+                    env_or_venv.reset()
                 alcs[0].reset(env_or_venv.target_y)
-    return time.perf_counter() - t0, steps * len(envs)
+    wall = time.perf_counter() - t0
+    prof.enabled = False
+    return wall, steps * len(envs)
+
+
+def _phases(prof, steps: int, wall: float) -> dict:
+    """ms per control step of the timed loop, by phase (see lhd_taichi.profiling)."""
+    return prof.ms_per_step(prof.snapshot(), steps, wall)
 
 
 def main_env(argv: list[str]) -> int:
@@ -73,19 +91,22 @@ def main_env(argv: list[str]) -> int:
     _log("building one environment (the first run settles and caches the piles) ...")
     env = MuckingEnv(cfg, seed=a.seed)
     env.reset_pile(pile_shape="convex", seed=a.seed)
-    wall, n = _run_env(env, a.warmup, a.steps, False, a.seed)
+    wall, n = _run_env(env, a.warmup, a.steps, False, a.seed, prof=env.world.prof)
     out["single"] = {"steps_per_s": round(n / wall, 3), "realtime_factor": round(n * cfg.control_dt / wall, 3),
-                     "particles": int(env.world.soil.particle_count(0)), "substeps_per_control": env.world.last_substeps}
+                     "particles": int(env.world.soil.particle_count(0)), "substeps_per_control": env.world.last_substeps,
+                     "phases_ms": _phases(env.world.prof, a.steps, wall)}
     _log("single:", out["single"])
     env.close()
     if a.num_envs > 1:
         venv = MuckingVectorEnv(a.num_envs, cfg, seed=a.seed)
         for e in venv.envs:
             e.reset_pile(pile_shape="convex", seed=a.seed)
-        wall, n = _run_env(venv, a.warmup, a.steps, True, a.seed)
+        wall, n = _run_env(venv, a.warmup, a.steps, True, a.seed, prof=venv.world.prof)
         out["batched"] = {"num_envs": a.num_envs, "steps_per_s": round(n / wall, 3),
                           "realtime_factor_aggregate": round(n * cfg.control_dt / wall, 3),
-                          "realtime_factor_per_env": round(n * cfg.control_dt / wall / a.num_envs, 3)}
+                          "realtime_factor_per_env": round(n * cfg.control_dt / wall / a.num_envs, 3),
+                          # per vector step (all num_envs envs advance together)
+                          "phases_ms": _phases(venv.world.prof, a.steps, wall)}
         _log("batched:", out["batched"])
         venv.close()
     out["load_avg_1m_end"] = round(os.getloadavg()[0], 2)

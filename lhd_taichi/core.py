@@ -24,6 +24,7 @@ import numpy as np
 
 from .config import PILE_SHAPES, EnvConfig
 from .measurements import SCALAR_NAMES, Measurements
+from .profiling import profiler_of
 from .rewards import ma_step_terms, mpa_reward, pile_edge_spread, r_p
 from .sensors import DepthCamera, FrameStacker, Lidar, Scene, boxes_mesh, heightmap_mesh
 
@@ -195,14 +196,17 @@ class LoadingCore:
 
     def observation(self) -> dict[str, np.ndarray]:
         m = self.last_m
-        sc = self.scene(with_vehicle=self.cfg.ma_camera.include_vehicle)
-        if hasattr(self.world, "lidar_rays"):  # the vehicle's own rays, intersected with drift + pile
-            lidar = self.lidar.scan_rays(sc, *self.world.lidar_rays(self.i))
-        else:
-            lidar = self.lidar.scan(sc, m.front_pos, m.front_yaw)
-        return {"depth": self.ma_cam.render(sc, m.front_pos, m.front_yaw),
-                "lidar": lidar,
-                "scalars": self.stacker.stacked().copy()}
+        prof = profiler_of(self.world)
+        with prof("surface"):
+            sc = self.scene(with_vehicle=self.cfg.ma_camera.include_vehicle)
+        with prof("lidar"):
+            if hasattr(self.world, "lidar_rays"):  # the vehicle's own rays, intersected with drift + pile
+                lidar = self.lidar.scan_rays(sc, *self.world.lidar_rays(self.i))
+            else:
+                lidar = self.lidar.scan(sc, m.front_pos, m.front_yaw)
+        with prof("cameras"):
+            depth = self.ma_cam.render(sc, m.front_pos, m.front_yaw)
+        return {"depth": depth, "lidar": lidar, "scalars": self.stacker.stacked().copy()}
 
     def mpa_observation(self) -> np.ndarray:
         sc = self.scene(with_vehicle=self.cfg.mpa_camera.include_vehicle)
@@ -211,6 +215,10 @@ class LoadingCore:
     # --- the step ----------------------------------------------------------------------
     def after_step(self) -> tuple[float, bool, bool, dict]:
         """Reward, terminated, truncated, info for the control step the world just took."""
+        with profiler_of(self.world)("rewards"):
+            return self._after_step()
+
+    def _after_step(self) -> tuple[float, bool, bool, dict]:
         cfg = self.cfg
         m = self.world.measure(self.i)
         m.check_finite()

@@ -21,6 +21,7 @@ from gymnasium.vector.utils import batch_space
 
 from .config import EnvConfig, load_env_config
 from .envs import MuckingEnv, _make_world
+from .profiling import profiler_of
 
 
 class MuckingVectorEnv(VectorEnv):
@@ -71,7 +72,8 @@ class MuckingVectorEnv(VectorEnv):
             rew[i], term[i], trunc[i] = r, te, tr
             if te or tr:
                 infos = self._add_info(infos, {"final_obs": o, "final_info": inf}, i)
-                o, inf = e.reset()
+                with profiler_of(self.world)("reset"):
+                    o, inf = e.reset()
             obs.append(o)
             infos = self._add_info(infos, inf, i)
         return self._stack(obs), rew, term, trunc, infos

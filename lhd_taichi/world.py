@@ -43,6 +43,7 @@ from lhd_common.geometry import quat_to_matrix
 
 from .config import EnvConfig
 from .measurements import Measurements
+from .profiling import PhaseProfiler
 
 CACHE_DIR = Path(os.environ.get("LHD_CACHE_DIR", Path(__file__).resolve().parent.parent / ".cache" / "piles"))
 HEIGHTMAP_DX = 0.32  # m, column size of the surface heightmap (the paper's terrain grid)
@@ -139,6 +140,7 @@ class CoupledWorld:
         self._soil_force = np.zeros((self.n_envs, 3))
         self._x_cache = None
         self._hm_cache: dict[int, Any] = {}
+        self.prof = PhaseProfiler()  # per-phase timing, off by default (lhd bench env turns it on)
         self.last_substeps = 0
         self.soil_error: list[str | None] = [None] * self.n_envs  # set when the soil failed in an env
         self.cleared_mass = np.zeros(self.n_envs)  # kg of spill cleared where a reset put the bucket
@@ -332,27 +334,32 @@ class CoupledWorld:
     def step(self, actions: np.ndarray, active: np.ndarray) -> None:
         """One control step for the active environments (the soil of all advances together)."""
         cfg = self.cfg
+        prof = self.prof
         actions = np.asarray(actions, float)
         active = np.asarray(active, bool)
-        for i in np.flatnonzero(active):
-            self.vehicles[i].set_command(*self._commands(actions[i]))
+        with prof("pybullet"):
+            for i in np.flatnonzero(active):
+                self.vehicles[i].set_command(*self._commands(actions[i]))
         n_phys = cfg.physics_steps_per_control
         fsum = np.zeros((self.n_envs, 3))
         subs = 0
         has_soil = np.array([self.soil.particle_count(i) > 0 for i in range(self.n_envs)])
         for _ in range(n_phys):
-            self._guard_soil_speed(has_soil)
+            with prof("soil"):
+                self._guard_soil_speed(has_soil)
             if has_soil.any():
-                pos = np.zeros((self.n_envs, 3)); quat = np.zeros((self.n_envs, 4)); quat[:, 3] = 1
-                lv = np.zeros((self.n_envs, 3)); av = np.zeros((self.n_envs, 3))
-                for i, veh in enumerate(self.vehicles):
-                    p, q = veh.bucket_pose()
-                    pos[i], quat[i] = p, q
-                    if active[i]:
-                        lv[i], av[i] = veh.bucket_velocity()
-                self.soil.set_tool_state(pos, quat, lv, av)
+                with prof("coupling"):
+                    pos = np.zeros((self.n_envs, 3)); quat = np.zeros((self.n_envs, 4)); quat[:, 3] = 1
+                    lv = np.zeros((self.n_envs, 3)); av = np.zeros((self.n_envs, 3))
+                    for i, veh in enumerate(self.vehicles):
+                        p, q = veh.bucket_pose()
+                        pos[i], quat[i] = p, q
+                        if active[i]:
+                            lv[i], av[i] = veh.bucket_velocity()
+                    self.soil.set_tool_state(pos, quat, lv, av)
                 try:
-                    res = self.soil.step(cfg.physics_dt)
+                    with prof("soil"):
+                        res = self.soil.step(cfg.physics_dt)
                     subs += res.substeps
                     force, torque = res.force, res.torque
                 except SoilSimulationError as e:
@@ -366,16 +373,20 @@ class CoupledWorld:
                 force = torque = np.zeros((self.n_envs, 3))
             for i in np.flatnonzero(active):
                 veh = self.vehicles[i]
-                veh.apply_bucket_wrench(force[i], torque[i])
-                veh.step_physics(1)
-                fsum[i] += force[i]
+                with prof("coupling"):
+                    veh.apply_bucket_wrench(force[i], torque[i])
+                    fsum[i] += force[i]
+                with prof("pybullet"):
+                    veh.step_physics(1)
         self.last_substeps = subs
         self._invalidate()
         for i in np.flatnonzero(active):
             self._t[i] += cfg.control_dt
             self._soil_force[i] = fsum[i] / n_phys
-            ev = self.vehicles[i].pop_control_step()
-            self._m[i] = self._measure(i, ev)
+            with prof("pybullet"):
+                ev = self.vehicles[i].pop_control_step()
+            with prof("measurements"):
+                self._m[i] = self._measure(i, ev)
 
     #: m/s; a soil grid speed above this is a blow-up, not muck (its CFL substep count would stall the step)
     MAX_SOIL_SPEED = 30.0
@@ -462,6 +473,10 @@ class CoupledWorld:
         over the soil domain (x from the domain's open end to the face), 0 = floor."""
         if i in self._hm_cache:
             return self._hm_cache[i]
+        with self.prof("surface"):
+            return self._heightmap(i)
+
+    def _heightmap(self, i: int):
         h = np.zeros((self.n_hx, self.n_hy))
         if self.soil.particle_count(i) > 0:
             x = self._positions(i)
