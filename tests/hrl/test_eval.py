@@ -90,7 +90,19 @@ def test_eval_of_sac_checkpoints(tmp_path, tiny):
                     "--loadings", "4", "--out", str(out), "--no-progress"])
     assert rc == 0
     recs = _recs(out)
-    assert len(recs) == 4 and len({r["target_y"] for r in recs}) >= 1
+    assert len(recs) == 4
+    # the positions are the MPA's: its deterministic choice on the fresh convex pile's image
+    # (the first loading of the sequence), and all inside the env's target range
+    from hrl.controllers import load_sac_agent
+    from hrl.testing import make_toy_env
+    toy = make_toy_env()
+    toy.reset_pile(pile_shape="convex", max_generation=0)
+    yr = toy.target_y_range
+    agent = load_sac_agent(str(run / "mpa_policy.pt"), "mpa", "cpu")
+    a = float(agent.act(agent.encode(toy.position_observation()), deterministic=True)[0])
+    y0 = yr[0] + (min(max(a, -1.0), 1.0) + 1.0) / 2.0 * (yr[1] - yr[0])  # action [-1, 1] -> target y [m]
+    assert recs[0]["pile"] == "convex" and recs[0]["target_y"] == pytest.approx(y0, abs=1e-6)
+    assert all(yr[0] <= r["target_y"] <= yr[1] for r in recs)
     assert (out / "positions_per_pile.png").is_file()
 
 
