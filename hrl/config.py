@@ -47,6 +47,14 @@ class SACConfig:
     # behaviour cloning of the prior controller (RLPD + BC, TD3+BC-style): with bc_weight > 0 the actor loss is
     # (alpha*logp - Q) / mean|Q| + bc_weight * |mu(s) - a_prior|^2 on the batch's prior rows (0.4 ~ TD3+BC's 2.5)
     bc_weight: float = 0.0
+    # the floor of the actor's sigma (of the Gaussian before the tanh, in normalised action units); None: the
+    # CleanRL floor exp(-5) = 0.0067. Keep it above the env's joystick deadband (0.05) so that online data varies.
+    sigma_min: Optional[float] = None
+    # critic ensemble (RLPD, Ball et al. 2023: 10 critics, the target from the minimum of a random 2 of them,
+    # LayerNorm, UTD 10 and the actor on the ensemble mean): n_critics; critic_subset 0 = the minimum of all
+    n_critics: int = 2
+    critic_subset: int = 0
+    actor_q: str = "min"              # the actor's Q: "min" over the critics (SAC) or "mean" (RLPD)
 
     def __post_init__(self):
         check_finite(self)
@@ -63,6 +71,10 @@ class SACConfig:
         require(self.reward_scale > 0, f"reward_scale must be positive, got {self.reward_scale}")
         require(0.0 <= self.prior_fraction < 1.0, f"prior_fraction must be in [0, 1), got {self.prior_fraction}")
         require(self.bc_weight >= 0.0, f"bc_weight must be >= 0, got {self.bc_weight}")
+        require(self.sigma_min is None or 0.0 < self.sigma_min < 1.0, f"sigma_min must be in (0, 1), got {self.sigma_min}")
+        require(self.n_critics >= 1, f"n_critics must be >= 1, got {self.n_critics}")
+        require(0 <= self.critic_subset <= self.n_critics, f"critic_subset must be in [0, n_critics], got {self.critic_subset}")
+        require(self.actor_q in ("min", "mean"), f"actor_q must be 'min' or 'mean', got '{self.actor_q}'")
 
 
 @dataclass
@@ -78,6 +90,7 @@ class NetConfig:
     trunk_fc: list[int] = field(default_factory=lambda: [256])
     activation: str = "relu"
     normalize_vector: bool = False    # running mean/std (rsl_rl EmpiricalNormalization) of the vector branch
+    zero_init_mean: bool = False      # the policy mean's last layer starts at zero (a residual policy starts at 0)
 
     def __post_init__(self):
         require(len(self.conv_channels) == len(self.conv_kernels) == len(self.conv_strides),
@@ -166,6 +179,19 @@ class TrainConfig:
     mpa_prior_controller: Optional[str] = None
     mpa_prior_loadings: int = 0
     mpa_pretrain_updates: int = 0
+    # the MA's teacher (hrl/teacher.py, docs/hrl.md 2.2): a loading-controller spec (e.g. alc:configs/alc_tuned.yaml)
+    # stepped alongside the MA at every control step. Its action is every transition's behaviour-cloning label;
+    # residual_beta > 0 makes the MA's executed action clip(a_teacher + residual_beta * pi(s)) (residual RL);
+    # ma_obs_extras names teacher features added to the MA's observation ([] and no residual: the paper's
+    # observation exactly): alc_action, alc_phase, alc_dig_time, alc_force, alc_ground_speed
+    teacher: Optional[str] = None
+    residual_beta: float = 0.0
+    ma_obs_extras: list[str] = field(default_factory=list)
+    # at the switch from pre-training to RL: a fresh actor optimiser (no Adam moments from cloning) at this
+    # learning rate (None: the actor keeps its optimiser), and the vector normaliser frozen (the inputs the
+    # clone was fitted on stay where they were)
+    actor_lr_after_pretrain: Optional[float] = None
+    freeze_normalizer_after_pretrain: bool = True
     # ppo kind: the rsl-rl OnPolicyRunner config (see configs/train_ppo.yaml)
     ppo: dict[str, Any] = field(default_factory=dict)
     ppo_iterations: int = 0
@@ -204,9 +230,18 @@ class TrainConfig:
         require(self.dagger_max_steps >= 0, "dagger_max_steps must be >= 0")
         require(not (self.dagger_rounds and not (self.pretrain_updates and self.dagger_loadings)),
                 "dagger_rounds needs pretrain_updates > 0 and dagger_loadings > 0")
-        require(not (self.pretrain_updates and not (self.prior_controller and self.prior_loadings > 0
+        require(not (self.pretrain_updates and not ((self.prior_controller or self.teacher) and self.prior_loadings > 0
                                                      and self.ma.sac.prior_fraction > 0)),
                 "pretrain_updates needs a prior: prior_controller, prior_loadings > 0 and ma.sac.prior_fraction > 0")
+        require(self.residual_beta >= 0.0, f"residual_beta must be >= 0, got {self.residual_beta}")
+        require(not ((self.residual_beta > 0 or self.ma_obs_extras) and not self.teacher),
+                "residual_beta and ma_obs_extras need a teacher (e.g. teacher: alc:configs/alc.yaml)")
+        require(not (self.teacher and self.ma_controller), "teacher (for a learning MA) excludes ma_controller")
+        require(len(set(self.ma_obs_extras)) == len(self.ma_obs_extras), "ma_obs_extras has a repeated name")
+        require(not (self.residual_beta > 0 and self.prior_controller and self.prior_controller != self.teacher),
+                "a residual MA's prior controller is its teacher (prior_controller: the teacher spec, or unset)")
+        require(self.actor_lr_after_pretrain is None or self.actor_lr_after_pretrain > 0,
+                "actor_lr_after_pretrain must be > 0")
         if self.kind == "ppo":
             require(self.ppo_iterations > 0, "ppo kind needs ppo_iterations > 0")
 

@@ -59,15 +59,40 @@ def load_sac_agent(path: str, name: str, device: str = "cpu"):
     return agent
 
 
+def _sac_state(path: str, name: str):
+    from hrl.options import _agent_state
+    f = _policy_file(path, name)
+    return _agent_state(ckpt.load(f), name, f)
+
+
 class SacLoading:
+    """A SAC MA, deterministic. One trained with a teacher (hrl/teacher.py) brings it along: the teacher is
+    stepped on every observation, its features are added to the MA's, and a residual MA's action is
+    clip(a_teacher + beta * pi(s)), exactly as in training."""
+
     def __init__(self, path: str, device: str = "cpu"):
         self.agent = load_sac_agent(path, "ma", device)
+        t = _sac_state(path, "ma").get("teacher")
+        self.teacher = None
+        if t is not None:
+            from hrl.teacher import Teacher
+            self.teacher = Teacher.from_state(t, self.agent.action_space, device)
+
+    def bind(self, env):
+        if self.teacher is not None:
+            self.teacher.bind(env)
+        return self
 
     def reset(self, target_y: float) -> None:
-        pass
+        if self.teacher is not None:
+            self.teacher.reset(target_y)
 
     def act(self, obs) -> np.ndarray:
-        return self.agent.act(self.agent.encode(obs), deterministic=True)
+        if self.teacher is None:
+            return self.agent.act(self.agent.encode(obs), deterministic=True)
+        self.teacher.observe(obs)
+        a = self.agent.act(self.agent.encode(self.teacher.augment(obs)), deterministic=True)
+        return self.teacher.compose(a)
 
 
 class PpoLoading:

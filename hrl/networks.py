@@ -15,6 +15,7 @@ need; `fc_stack` below is the ten-line replacement. The CNN is rsl_rl's.
 """
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn as nn
 from rsl_rl.modules import CNN
@@ -78,12 +79,19 @@ class Encoder(nn.Module):
 class Actor(nn.Module):
     """Squashed Gaussian policy: a = low + (tanh(u) + 1) / 2 * (high - low), u ~ N(mu, sigma)."""
 
-    def __init__(self, codec: ObsCodec, net: NetConfig, action_low, action_high):
+    def __init__(self, codec: ObsCodec, net: NetConfig, action_low, action_high, sigma_min: float | None = None):
         super().__init__()
         self.encoder = Encoder(codec, net)
         act_dim = len(action_low)
         self.mean = nn.Linear(self.encoder.out_dim, act_dim)
+        if net.zero_init_mean:  # mu(s) = 0 for every s at the start: a residual policy starts exactly at its base
+            nn.init.zeros_(self.mean.weight)
+            nn.init.zeros_(self.mean.bias)
         self.log_std = nn.Linear(self.encoder.out_dim, act_dim)
+        # the sigma floor: the soft clamp below keeps log sigma strictly above log_std_min
+        self.log_std_min = float(np.log(sigma_min)) if sigma_min is not None else LOG_STD_MIN
+        if self.log_std_min >= LOG_STD_MAX:
+            raise ValueError(f"sigma_min {sigma_min} is above the ceiling exp({LOG_STD_MAX})")
         low = torch.as_tensor(action_low, dtype=torch.float32)
         high = torch.as_tensor(action_high, dtype=torch.float32)
         self.register_buffer("action_scale", (high - low) / 2.0)
@@ -92,7 +100,7 @@ class Actor(nn.Module):
     def forward(self, obs: dict) -> tuple[torch.Tensor, torch.Tensor]:
         h = self.encoder(obs)
         log_std = torch.tanh(self.log_std(h))
-        log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (log_std + 1)  # CleanRL's soft clamp
+        log_std = self.log_std_min + 0.5 * (LOG_STD_MAX - self.log_std_min) * (log_std + 1)  # CleanRL's soft clamp
         return self.mean(h), log_std
 
     def sample(self, obs: dict) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:

@@ -36,6 +36,12 @@ class OptionsTrainer(Run):
         super().__init__(cfg)
         self.env = make_env(cfg.env)
         check_loading_env(self.env)
+        self.teacher = None  # the MA's teacher (hrl/teacher.py): labels, residual, observation extras
+        if cfg.teacher:
+            from hrl.teacher import Teacher, TeacherWrapper
+            self.teacher = Teacher(cfg.teacher, self.env.action_space, cfg.residual_beta, cfg.ma_obs_extras,
+                                   device=cfg.device)
+            self.env = TeacherWrapper(self.env, self.teacher)
         self.yrange = target_range(self.env, cfg.target_y_range)
         if cfg.init_mpa and cfg.high_level != "mpa":
             raise ValueError(f"init_mpa given but this run has no MPA (high_level: {cfg.high_level})")
@@ -43,6 +49,8 @@ class OptionsTrainer(Run):
         init = {n: _agent_state(ckpt.load(p), n, p) for n, p in (("ma", cfg.init_ma), ("mpa", cfg.init_mpa)) if p}
         ma_cfg, mpa_cfg = (_with_net(c, init[n]) if n in init else c for n, c in (("ma", cfg.ma), ("mpa", cfg.mpa)))
         self.ma = SAC(self.env.observation_space, self.env.action_space, ma_cfg, cfg.device, seed=cfg.seed)
+        if self.teacher is not None:  # shipped with the policy: `lhd eval --ma sac:...` rebuilds the same MA
+            self.ma.policy_extras["teacher"] = self.teacher.state()
         self.agents = {"ma": self.ma}
         self.ma_controller = None
         if cfg.ma_controller:  # the MPA over a frozen scripted loading controller (e.g. the ALC)
@@ -116,11 +124,12 @@ class OptionsTrainer(Run):
                 ctl.bind(env)
             ctl.reset(y)
         ret, done, info, upd = 0.0, False, {}, {}
+        staged = Staged()  # this loading's transitions: into the buffers at its end, unless the simulator failed
         while not done:
             if ctl is not None:
                 a = np.asarray(ctl.act(obs), np.float32)
             elif cfg.train_ma:
-                ma.observe(codes)
+                staged.observe(ma, codes)
                 a = ma.act(codes) if (ma.ready() or self.pretrained["ma"]) else ma.random_action()
             else:
                 a = ma.act(codes, deterministic=deterministic)
@@ -129,7 +138,7 @@ class OptionsTrainer(Run):
             c["steps"] += 1
             ret += float(r)
             if cfg.train_ma:
-                ma.buffer.add(codes, a, r, nxt, term)
+                staged.add(ma.buffer, codes, a, r, nxt, term, info.get("teacher_label"))
                 if ma.ready():
                     for _ in range(ma.sac.updates_per_step):
                         upd = ma.update(update_actor=c["ma_updates"] >= cfg.actor_warmup_updates)
@@ -146,7 +155,13 @@ class OptionsTrainer(Run):
         c["loadings"] += 1
         c["episodes"] += 1
         self.returns.append(ret)
-        if self.mpa is not None and cfg.train_mpa:
+        if rec["sim_error"]:  # the simulator failed: nothing of this loading enters any buffer (nor the normaliser)
+            c["sim_error_loadings"] = c.get("sim_error_loadings", 0) + 1
+            c["sim_error_steps_discarded"] = c.get("sim_error_steps_discarded", 0) + len(staged.rows)
+            self.pile_loadings = 0  # the env dropped its pile: the next loading starts a fresh one
+        else:
+            staged.commit()
+        if self.mpa is not None and cfg.train_mpa and not rec["sim_error"]:
             nxt_p = self.mpa.encode(env.unwrapped.position_observation())
             self.mpa.observe(p_codes)
             if self.from_prior_rule():  # the scripted rule's loading: the MPA's prior (demonstration) buffer
@@ -176,7 +191,7 @@ class OptionsTrainer(Run):
     # ---- RLPD: seed the MA's prior buffer with a working controller's loadings ----------------------------
     def fill_prior(self) -> int:
         ma = self.ma
-        if ma.prior is None or not self.cfg.prior_controller or len(ma.prior) > 0:
+        if ma.prior is None or not (self.cfg.prior_controller or self.teacher) or len(ma.prior) > 0:
             return 0
         for _ in range(self.cfg.prior_loadings):
             self.expert_loading(1.0, counter="prior")
@@ -204,6 +219,17 @@ class OptionsTrainer(Run):
         if cfg.alpha_after_pretrain and not c.get("alpha_reset"):
             self.ma.set_alpha(cfg.alpha_after_pretrain)
             c["alpha_reset"] = 1
+        self.switch_to_rl()
+
+    def switch_to_rl(self) -> None:
+        """Once, at the end of pre-training: a fresh actor optimiser (small lr) and the normaliser frozen."""
+        cfg, c = self.cfg, self.counters
+        if not c.get("switched_to_rl"):
+            if cfg.actor_lr_after_pretrain:
+                self.ma.reset_actor_optimizer(cfg.actor_lr_after_pretrain)
+            if cfg.freeze_normalizer_after_pretrain:
+                self.ma.freeze_normalizer()
+            c["switched_to_rl"] = 1
         self.pretrained["ma"] = True
 
     def _pretrain_to(self, target: int) -> None:
@@ -224,27 +250,34 @@ class OptionsTrainer(Run):
         the MA's to the online one; `counter` names the step/loading counters."""
         from hrl.controllers import load_loading_controller
         cfg, c, env, ma = self.cfg, self.counters, self.env, self.ma
-        if getattr(self, "_expert", None) is None:
-            self._expert = load_loading_controller(cfg.prior_controller, cfg.device)
-        ctl = self._expert
+        if self.teacher is not None and cfg.prior_controller in (None, cfg.teacher):
+            ctl = None  # the teacher is the expert (it is stepped by the env wrapper)
+        else:
+            if getattr(self, "_expert", None) is None:
+                self._expert = load_loading_controller(cfg.prior_controller, cfg.device)
+            ctl = self._expert
         if self.pile_loadings == 0 or self.pile_loadings >= cfg.curriculum[0].loadings_per_pile:
             env.unwrapped.reset_pile(pile_shape=None, max_generation=0, density=cfg.density,
                                      seed=int(self.rng.integers(2**31)))
             self.pile_loadings = 0
         y = to_target(float(self.rng.uniform(-1, 1)), self.yrange)
         obs, _ = env.reset(seed=int(self.rng.integers(2**31)), options={"target_y": y})
-        if hasattr(ctl, "bind"):
-            ctl.bind(env)
-        ctl.reset(y)
+        if ctl is not None:
+            if hasattr(ctl, "bind"):
+                ctl.bind(env)
+            ctl.reset(y)
         codes, done, info, n_exp, steps = ma.encode(obs), False, {}, 0, 0
+        staged = Staged()
         while not done:
-            a_exp = np.asarray(ctl.act(obs), np.float32)
+            # the expert's action at this state, in the agent's action space (a residual agent's: 0), is the label
+            # of this step whoever acts; every step goes to the prior buffer with it (DAgger keeps every label)
+            a_exp = self.teacher.label() if ctl is None else np.asarray(ctl.act(obs), np.float32)
             expert = beta >= 1.0 or bool(self.rng.random() < beta)
             a = a_exp if expert else ma.act(codes, deterministic=True)
-            ma.observe(codes)
+            staged.observe(ma, codes)
             obs, r, term, trunc, info = env.step(a)
             nxt = ma.encode(obs)
-            (ma.prior if expert else ma.buffer).add(codes, a, r, nxt, term)
+            staged.add(ma.prior, codes, a, r, nxt, term, a_exp)
             n_exp += expert
             c[f"{counter}_steps"] = c.get(f"{counter}_steps", 0) + 1
             codes, done = nxt, bool(term or trunc)
@@ -258,6 +291,12 @@ class OptionsTrainer(Run):
         self.pile_loadings += 1
         c[f"{counter}_loadings"] = c.get(f"{counter}_loadings", 0) + 1
         rec = loading_record(info, term, trunc)
+        if rec["sim_error"]:  # nothing of a loading the simulator failed in enters a buffer
+            c["sim_error_loadings"] = c.get("sim_error_loadings", 0) + 1
+            c["sim_error_steps_discarded"] = c.get("sim_error_steps_discarded", 0) + len(staged.rows)
+            self.pile_loadings = 0
+        else:
+            staged.commit()
         print(f"{counter} loading {c[f'{counter}_loadings']} (beta {beta:.3f}): {rec['mass'] / 1000:.2f} t, {rec['duration']:.1f} s, "
               f"failure {rec['failure']}, expert steps {n_exp}" + (f" ({rec['sim_error_message']})" if rec["sim_error"] else ""),
               flush=True)
@@ -315,6 +354,30 @@ class OptionsTrainer(Run):
             if self.writer is not None:
                 self.writer.close()
         return dict(c)
+
+
+class Staged:
+    """One loading's buffer rows and normaliser inputs, held back until the loading ends: `commit()` adds them,
+    a loading in which the simulator failed is dropped whole (its last step, e.g. a soil blow-up emptying the
+    pile, is not a transition of the task)."""
+
+    def __init__(self):
+        self.rows: list[tuple] = []
+        self.seen: list[tuple] = []
+
+    def observe(self, agent, codes: dict) -> None:
+        self.seen.append((agent, codes))
+
+    def add(self, buffer, codes, a, r, nxt, term, label=None) -> None:
+        self.rows.append((buffer, (codes, np.array(a, np.float32), float(r), nxt, bool(term),
+                                   None if label is None else np.array(label, np.float32))))
+
+    def commit(self) -> None:
+        for agent, codes in self.seen:
+            agent.observe(codes)
+        for buffer, (codes, a, r, nxt, term, label) in self.rows:
+            buffer.add(codes, a, r, nxt, term, label=label)
+        self.rows, self.seen = [], []
 
 
 def _with_net(agent_cfg, state: dict):

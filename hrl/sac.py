@@ -29,7 +29,7 @@ from hrl.spaces import ObsCodec, batch1
 
 class SAC:
     def __init__(self, obs_space: spaces.Space, action_space: spaces.Box, cfg: AgentConfig,
-                 device: str = "cpu", seed: int = 0, n_critics: int = 2):
+                 device: str = "cpu", seed: int = 0, n_critics: int | None = None):
         if not isinstance(action_space, spaces.Box) or len(action_space.shape) != 1:
             raise TypeError(f"SAC needs a 1-D Box action space, got {action_space}")
         if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
@@ -42,7 +42,8 @@ class SAC:
         self.high = action_space.high.astype(np.float32)
         torch.manual_seed(seed)  # network initialisation
         s, net = self.sac, cfg.net
-        self.actor = Actor(self.codec, net, self.low, self.high).to(self.device)
+        self.actor = Actor(self.codec, net, self.low, self.high, s.sigma_min).to(self.device)
+        n_critics = s.n_critics if n_critics is None else n_critics
         self.critics = torch.nn.ModuleList(
             [QNetwork(self.codec, net, self.act_dim, s.critic_layernorm, s.critic_dropout) for _ in range(n_critics)]
         ).to(self.device)
@@ -56,10 +57,12 @@ class SAC:
         self.normalizer = (EmpiricalNormalization(self.codec.vector_dim).to(self.device)
                            if net.normalize_vector and self.codec.vector_dim else None)
         self.buffer = ReplayBuffer(self.codec, self.act_dim, s.buffer_size, seed=seed + 1)
-        self.prior = (ReplayBuffer(self.codec, self.act_dim, s.prior_buffer_size, seed=seed + 2)
+        self.prior = (ReplayBuffer(self.codec, self.act_dim, s.prior_buffer_size, seed=seed + 2, labelled=True)
                       if s.prior_fraction > 0 else None)
         self.rng = np.random.default_rng(seed + 3)  # random actions before learning starts
         self.n_updates = 0
+        self.normalizer_frozen = False  # set after pre-training: the inputs the clone was fitted on stay put
+        self.policy_extras: dict = {}   # shipped with the policy (e.g. the teacher of a residual MA)
 
     # ---- acting -------------------------------------------------------------------------------------------
     @property
@@ -77,8 +80,21 @@ class SAC:
 
     def observe(self, codes: dict) -> None:
         """Update the running vector normaliser with one collected observation (training only)."""
-        if self.normalizer is not None:
+        if self.normalizer is not None and not self.normalizer_frozen:
             self.normalizer.update(torch.as_tensor(codes["vec"][None], device=self.device))
+
+    def freeze_normalizer(self) -> None:
+        self.normalizer_frozen = True
+
+    def reset_actor_optimizer(self, lr: float | None = None) -> None:
+        """A fresh Adam for the actor (no moments carried over from behaviour cloning), at `lr` if given."""
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=self.sac.actor_lr if lr is None else float(lr))
+
+    @torch.no_grad()
+    def sigma(self, codes: dict) -> np.ndarray:
+        """The policy's sigma (before the tanh) at one observation (a diagnostic)."""
+        _, log_std = self.actor(self._inputs(batch1(codes)))
+        return log_std.exp()[0].cpu().numpy()
 
     @torch.no_grad()
     def act(self, codes: dict, deterministic: bool = False) -> np.ndarray:
@@ -114,12 +130,12 @@ class SAC:
         with torch.no_grad():
             self.log_alpha.fill_(float(np.log(alpha)))
 
-    def bc_loss(self, det_actions: torch.Tensor, actions: torch.Tensor, n_prior: int) -> torch.Tensor:
-        """TD3+BC's behaviour-cloning term: squared error of the deterministic action on the prior rows,
-        in normalised action units (the rows are the batch's last n_prior)."""
-        rows = slice(actions.shape[0] - n_prior, None)
-        err = (det_actions[rows] - actions[rows]) / self.actor.action_scale
-        return err.pow(2).sum(-1).mean()
+    def bc_loss(self, actions: torch.Tensor, labels: torch.Tensor, has_label: torch.Tensor) -> torch.Tensor:
+        """TD3+BC's behaviour-cloning term: squared error of the actor's action against the expert's label, in
+        normalised action units, on every row of the batch that has a label (all prior rows, DAgger rows of
+        either actor, and online rows when the expert is stepped alongside)."""
+        err = ((actions - labels) / self.actor.action_scale).pow(2).sum(-1, keepdim=True)
+        return (err * has_label).sum() / has_label.sum().clamp_min(1.0)
 
     def update(self, batch: dict | None = None, bc_only: bool = False, update_actor: bool = True) -> dict[str, float]:
         s = self.sac
@@ -128,12 +144,21 @@ class SAC:
         actions = torch.as_tensor(b["actions"], device=self.device)
         rewards = torch.as_tensor(b["rewards"], device=self.device) * s.reward_scale
         terminated = torch.as_tensor(b["terminated"], device=self.device)
+        labels = torch.as_tensor(b["labels"], device=self.device)
+        has_label = torch.as_tensor(b["has_label"], device=self.device)
         alpha = self.log_alpha.exp().detach()
+        # offline pre-training fits the critics to the expert's values without the soft (entropy) term: with a
+        # near-deterministic clone alpha * log pi would dwarf the task reward (docs/results.md)
+        alpha_target = torch.zeros_like(alpha) if bc_only else alpha
 
         with torch.no_grad():
             next_a, next_logp, _ = self.actor.sample(next_obs)
-            q_next = torch.min(torch.cat([q(next_obs, next_a) for q in self.critic_targets], dim=1), dim=1, keepdim=True)[0]
-            target = rewards + s.gamma * (1.0 - terminated) * (q_next - alpha * next_logp)
+            targets = self.critic_targets
+            if s.critic_subset and s.critic_subset < len(targets):  # RLPD/REDQ: a random subset's minimum
+                idx = self.rng.choice(len(targets), size=s.critic_subset, replace=False)
+                targets = [targets[int(i)] for i in idx]
+            q_next = torch.min(torch.cat([q(next_obs, next_a) for q in targets], dim=1), dim=1, keepdim=True)[0]
+            target = rewards + s.gamma * (1.0 - terminated) * (q_next - alpha_target * next_logp)
         qs = [q(obs, actions) for q in self.critics]
         critic_loss = sum(F.mse_loss(q, target) for q in qs)
         self.critic_opt.zero_grad()
@@ -146,22 +171,22 @@ class SAC:
 
         if update_actor and self.n_updates % s.policy_frequency == 0:
             a, logp, det = self.actor.sample(obs)
-            n_prior = int(b.get("n_prior", 0))
             if bc_only:
                 # offline pre-training: both the mean action and a sampled (reparameterised) action imitate the
                 # prior controller, so sigma shrinks to what the clone can afford; the online phase's entropy
                 # tuning opens it again. (An entropy bonus here instead drove sigma to the squashed Gaussian's
                 # widest, near-uniform spread, and the first online loadings failed on that noise.)
-                bc = self.bc_loss(det, actions, n_prior)
-                bc_sampled = self.bc_loss(a, actions, n_prior)
+                bc = self.bc_loss(det, labels, has_label)
+                bc_sampled = self.bc_loss(a, labels, has_label)
                 actor_loss = bc + bc_sampled
                 info["loss/bc"] = bc.item()
                 info["loss/bc_sampled"] = bc_sampled.item()
             else:
-                q_pi = torch.min(torch.cat([q(obs, a) for q in self.critics], dim=1), dim=1, keepdim=True)[0]
+                q_all = torch.cat([q(obs, a) for q in self.critics], dim=1)
+                q_pi = q_all.mean(dim=1, keepdim=True) if s.actor_q == "mean" else q_all.min(dim=1, keepdim=True)[0]
                 actor_loss = (alpha * logp - q_pi).mean()
-                if s.bc_weight > 0 and n_prior > 0:  # TD3+BC's scale-free mix of the SAC objective and BC
-                    bc = self.bc_loss(det, actions, n_prior)
+                if s.bc_weight > 0 and float(has_label.sum()) > 0:  # TD3+BC's scale-free mix of SAC and BC
+                    bc = self.bc_loss(det, labels, has_label)
                     actor_loss = actor_loss / q_pi.abs().mean().detach().clamp_min(1e-3) + s.bc_weight * bc
                     info["loss/bc"] = bc.item()
             self.actor_opt.zero_grad()
@@ -171,6 +196,9 @@ class SAC:
             self.actor_opt.step()
             info["loss/actor"] = actor_loss.item()
             info["entropy"] = -logp.mean().item()
+            if self.n_updates % 100 == 0:
+                with torch.no_grad():
+                        info["sigma/min"] = float(self.actor(obs)[1].exp().min())
             if s.autotune and not bc_only:
                 alpha_loss = (-self.log_alpha.exp() * (logp.detach() + self.target_entropy)).mean()
                 self.alpha_opt.zero_grad()
@@ -189,7 +217,8 @@ class SAC:
         """What acting needs (the light `*_policy.pt` files): actor, normaliser, spaces, net config."""
         return {"actor": self.actor.state_dict(),
                 "normalizer": None if self.normalizer is None else self.normalizer.state_dict(),
-                "obs_space": self.obs_space, "action_space": self.action_space, "cfg": self.cfg}
+                "obs_space": self.obs_space, "action_space": self.action_space, "cfg": self.cfg,
+                **self.policy_extras}
 
     def state_dict(self, with_buffer: bool = True) -> dict:
         d = {"actor": self.actor.state_dict(), "critics": self.critics.state_dict(),
@@ -198,6 +227,7 @@ class SAC:
              "alpha_opt": self.alpha_opt.state_dict(),
              "normalizer": None if self.normalizer is None else self.normalizer.state_dict(),
              "n_updates": self.n_updates, "rng": self.rng.bit_generator.state,
+             "normalizer_frozen": self.normalizer_frozen, **self.policy_extras,
              "obs_space": self.obs_space, "action_space": self.action_space, "cfg": self.cfg}
         if with_buffer:
             d["buffer"] = self.buffer.state_dict()
@@ -224,6 +254,7 @@ class SAC:
         self.alpha_opt.load_state_dict(d["alpha_opt"])
         self.n_updates = d["n_updates"]
         self.rng.bit_generator.state = d["rng"]
+        self.normalizer_frozen = bool(d.get("normalizer_frozen", False))
         if "buffer" in d:
             self.buffer.load_state_dict(d["buffer"])
             if self.prior is not None and d.get("prior") is not None:

@@ -46,9 +46,13 @@ class ToyLoadingEnv(gym.Env):
     target_y_range = (-2.75, 2.75)
     loadings_per_generation = 10
 
-    def __init__(self, max_steps: int = 40, energy_penalty: bool = True):
+    def __init__(self, max_steps: int = 40, energy_penalty: bool = True, sim_error_loadings=()):
         self.max_steps = int(max_steps)
         self.energy_penalty = bool(energy_penalty)
+        # loadings (counted from 0 over the env's life) that end in a simulated simulator failure after 5 steps:
+        # reward -40, truncated, `sim_error` in the final info (like lhd_taichi's soil blow-up)
+        self.sim_error_loadings = set(int(i) for i in sim_error_loadings)
+        self.loadings_started = 0
         self.observation_space = spaces.Dict({
             "depth": spaces.Box(0, 255, (1, H, W), np.uint8),
             "lidar": spaces.Box(0.0, 20.0, (5,), np.float32),
@@ -98,6 +102,8 @@ class ToyLoadingEnv(gym.Env):
         self.x, self.fill, self.tilt_hold, self._t = 0.0, 0.0, 0, 0
         self.energy, self.entry_y = 0.0, None
         self.last_action = np.zeros(4, np.float32)
+        self.sim_error_now = self.loadings_started in self.sim_error_loadings
+        self.loadings_started += 1
         return self._obs(), {}
 
     def _bin(self, y: float) -> int:
@@ -137,6 +143,10 @@ class ToyLoadingEnv(gym.Env):
         truncated = (not terminated) and self._t >= self.max_steps
         self.last_action = a
         info = {"r_position": r_p, "r_fill": d_fill, "work": work}
+        if self.sim_error_now and self._t >= 5:
+            self.last_action = a
+            info.update(self._finish_loading(failure=True), sim_error="toy simulator blow-up")
+            return self._obs(), -40.0, False, True, info
         if terminated:
             reward += 10.0 * r_p * self.fill
         if terminated or truncated:

@@ -105,6 +105,7 @@ class ALC:
         self.f_filt = 0.0
         self.t_entry = None
         self._last_t = None
+        self._last_m = None
 
     def bind(self, env) -> "ALC":
         """Read privileged measurements from `env.unwrapped.measurements()` in `act(obs)`."""
@@ -132,6 +133,7 @@ class ALC:
         if self._last_t is not None and m.t < self._last_t - 1e-9:  # a new loading began
             self.reset(target_y)
         self._last_t = m.t
+        self._last_m = m
         self.target_y = target_y
         alpha = 1.0 - math.exp(-2 * math.pi * c.filter_hz * c.control_dt)
         self.f_filt += alpha * (float(np.linalg.norm(m.soil_force)) - self.f_filt)
@@ -161,6 +163,19 @@ class ALC:
             throttle, lift, tilt = 0.0, 0.0, 1.0
             steer = _clip(-c.k_steer * m.articulation) if abs(m.articulation) > 0.02 else 0.0
         return np.array([throttle, lift, tilt, steer], dtype=np.float32)
+
+    #: the state the controller decides on, as named observation features (hrl's `ma_obs_extras`):
+    #: the phase one-hot (approach, dig, exit), seconds since pile entry / 10 (0 before it), the filtered dig
+    #: force / f_ref, the ground speed [m/s]. Valid after act().
+    FEATURES = {"alc_phase": 3, "alc_dig_time": 1, "alc_force": 1, "alc_ground_speed": 1}
+
+    def features(self) -> dict[str, np.ndarray]:
+        m = self._last_m
+        phase = np.array([self.state == APPROACH, self.state == DIG, self.state == EXIT], np.float32)
+        t_dig = 0.0 if (self.t_entry is None or m is None) else (m.t - self.t_entry) / 10.0
+        return {"alc_phase": phase, "alc_dig_time": np.array([t_dig], np.float32),
+                "alc_force": np.array([self.f_filt / self.cfg.f_ref], np.float32),
+                "alc_ground_speed": np.array([0.0 if m is None else m.ground_speed], np.float32)}
 
     def _steer(self, m: Measurements, target_y: float) -> float:
         c = self.cfg

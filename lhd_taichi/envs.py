@@ -71,6 +71,7 @@ class MuckingEnv(gym.Env):
         })
         self.action_space = spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
         self._needs_reset = True
+        self._parked = False
 
     # privileged access for scripted controllers (the ALC) and the MPA env
     @property
@@ -96,10 +97,24 @@ class MuckingEnv(gym.Env):
         return _image_space(self.core.mpa_cam.shape, self.cfg.depth_dtype)
 
     def position_observation(self) -> np.ndarray:
-        """The MPA's observation: the fixed drift camera's depth image (1, 44, 84)."""
+        """The MPA's observation: the fixed drift camera's depth image (1, 44, 84) of drift and pile only.
+
+        The loader is never in it: between loadings (after one ended) the loader is first parked at its
+        start pose (its bucket emptied as dumped, so the soil it carries is not part of the pile), and the
+        image is rendered without the vehicle. Taken with the loader still in the pile, it would hide the
+        pile and leak the previous dig position."""
         if self.core.last_m is None:
             raise RuntimeError("position_observation() before reset()/reset_pile()")
-        return self.core.mpa_observation()
+        if not self.core.episode_open and not self._parked:
+            self.park()
+        core = self.core
+        return core.mpa_cam.render(core.scene(with_vehicle=False))
+
+    def park(self) -> None:
+        """Put the loader at its start pose (bucket emptied) between loadings; the next reset() starts there."""
+        self.world.reset_vehicle(self.index, self.cfg.start_x, 0.0, 0.0)
+        self.core.last_m = self.world.measure(self.index)
+        self._parked = True
 
     def reset_pile(self, pile_shape: str | None = None, max_generation: int | None = None,
                    density: float | None = None, seed: int | None = None, generation: int | None = None,
@@ -120,6 +135,7 @@ class MuckingEnv(gym.Env):
         self.world.reset_vehicle(self.index, self.cfg.start_x, 0.0, 0.0)
         self.core.last_m = self.world.measure(self.index)
         self._needs_reset = True
+        self._parked = True
 
     def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None):
         super().reset(seed=seed)
@@ -129,6 +145,7 @@ class MuckingEnv(gym.Env):
                 self.world.seed(self.index, seed)
         self.core.reset(options)
         self._needs_reset = False
+        self._parked = False
         return self.core.observation(), self._reset_info()
 
     def _reset_info(self) -> dict:
@@ -143,6 +160,7 @@ class MuckingEnv(gym.Env):
         acts = np.zeros((self.world.n_envs, 4), dtype=np.float64)
         acts[self.index] = a
         self.world.step(acts, active)
+        self._parked = False
         reward, term, trunc, info = self.core.after_step()
         if term or trunc:
             self._needs_reset = True
@@ -212,7 +230,7 @@ class MuckingPositionEnv(gym.Env):
         self._pending_options = {}
         self._count = 0
         self._needs_reset = False
-        return core.mpa_observation(), {**core.pile_info}
+        return self.ma_env.position_observation(), {**core.pile_info}
 
     def step(self, action):
         if self._needs_reset:
@@ -245,7 +263,7 @@ class MuckingPositionEnv(gym.Env):
         out = {k: info[k] for k in ("mass", "duration", "energy", "position_error", "failure", "fill_fraction",
                                     "loading_index", "pile_shape", "generation", "density")}
         out.update({"target_y": y, "d": d, "s": s, "ma_return": ma_return})
-        return env.core.mpa_observation(), float(reward), False, truncated, out
+        return env.position_observation(), float(reward), False, truncated, out
 
     def close(self):
         self.ma_env.close()

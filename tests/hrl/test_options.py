@@ -195,7 +195,7 @@ def test_mpa_learns_first_from_a_scripted_position_rule(tmp_path, tiny):
                                mpa_prior_controller="edge", mpa_prior_loadings=2))
 
 
-def test_dagger_rounds_split_steps_between_prior_and_online_buffers(tmp_path, tiny):
+def test_dagger_rounds_put_every_step_with_its_label_in_the_prior_buffer(tmp_path, tiny):
     cfg = tiny(tmp_path / "d", total_loadings=1, checkpoint_every=10, prior_controller="py:hrl.testing:make_toy_alc",
                prior_loadings=2, pretrain_updates=20, dagger_rounds=2, dagger_loadings=2, dagger_beta=0.5)
     cfg["ma"]["sac"].update(prior_fraction=0.5, prior_buffer_size=1000, learning_starts=10_000)
@@ -205,7 +205,9 @@ def test_dagger_rounds_split_steps_between_prior_and_online_buffers(tmp_path, ti
     tr.pretrain()
     c = tr.counters
     assert c["dagger_round"] == 2 and c["dagger_loadings"] == 4 and c["pretrain_updates"] == 60
-    assert len(tr.ma.prior) - n_prior + len(tr.ma.buffer) == c["dagger_steps"]
-    assert len(tr.ma.prior) > n_prior and len(tr.ma.buffer) > 0  # both the expert and the MA acted
+    assert len(tr.ma.prior) - n_prior == c["dagger_steps"] and len(tr.ma.buffer) == 0
+    n = len(tr.ma.prior)
+    acted = np.all(tr.ma.prior.actions[:n] == tr.ma.prior.labels[:n], axis=1)
+    assert acted.sum() > 0 and (~acted).sum() > 0  # both the expert and the MA acted; every row keeps its label
     with pytest.raises(ConfigError, match="dagger_beta"):
         load_train_config({**cfg, "dagger_beta": 0.0})
