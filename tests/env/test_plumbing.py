@@ -5,6 +5,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from fake_world import FakeWorld
+from paper_reward import check_step_reward
 from lhd_taichi.alc import ALC
 from lhd_taichi.config import load_env_config
 from lhd_taichi.envs import MuckingEnv, MuckingPositionEnv
@@ -65,19 +66,29 @@ def test_lifecycle_consecutive_loadings_generations_and_eval_density():
     assert info["density"] == 2900.0
 
 
-def test_end_of_loading_info_and_reward_terms():
-    env = _env()
-    obs, _ = env.reset(seed=0, options={"target_y": 0.0})
+@pytest.mark.parametrize("energy_penalty", [True, False])
+def test_end_of_loading_info_and_reward_terms(energy_penalty):
+    """Every step's reward is the paper's, computed from the measurements (paper_reward), over
+    an ALC loading that fills the bucket off the target line (r_p < 1), with and without the
+    energy penalty (the end bonus is checked on the coupled world, test_coupled.py)."""
+    env = _env(reward={"energy_penalty": energy_penalty})
+    obs, _ = env.reset(seed=0, options={"target_y": 0.5})
     alc = ALC().bind(env)
-    total = 0.0
-    for _ in range(env.cfg.max_steps):
+    mass_prev = env.measurements().loaded_mass
+    filled = 0
+    for _ in range(env.cfg.max_steps if energy_penalty else 220):
         obs, r, term, trunc, info = env.step(alc.act(obs))
         for k in ("r_p", "r_l", "C", "W", "p_w", "reward_task", "reward_energy", "reward_bonus"):
             assert k in info
-        assert r == pytest.approx(info["reward_task"] + info["reward_energy"] + info["reward_bonus"])
-        total += r
+        m_before = mass_prev
+        mass_prev = check_step_reward(env, r, info, mass_prev)
+        filled += mass_prev > m_before
         if term or trunc:
             break
+    assert filled > 10, "the ALC never filled the bucket: the fill term was not exercised"
+    if not energy_penalty:
+        return
+    assert term or trunc
     for k in ("mass", "duration", "energy", "position_error", "failure", "fill_fraction", "flatness"):
         assert k in info
     assert info["energy"] > 0 and info["duration"] > 0
