@@ -54,8 +54,9 @@ def test_angle_of_repose_close_to_and_not_above_friction_angle():
 def test_vertical_blade_force_within_factor_1p5_of_earthmoving_equation():
     r = scenarios.blade_cutting(width=1.0, depth=0.3, rake_deg=90.0, friction_deg=35.0, speed=0.3, dx=0.05)
     _show("blade", r)
-    assert r["inertia_fraction"] < 0.1          # the push is quasi-static
+    # (inertia_fraction = rho v^2 d w / F_FEE and the FEE's own vertical force come from the
+    # inputs alone: reported, not checked)
     ratio = r["horizontal_force_n"] / r["fee_horizontal_force_n"]
     assert 1 / 1.5 <= ratio <= 1.5
-    # the soil sliding up a rough vertical blade drags it upwards, as the FEE says (F_v < 0)
-    assert r["vertical_force_n"] < 0 and r["fee_vertical_force_n"] < 0
+    # the soil sliding up the rough vertical blade drags it upwards (measured F_v < 0, as the FEE says)
+    assert r["vertical_force_n"] < 0
