@@ -16,6 +16,8 @@ COMMANDS = {
     "export": ("hrl.export:main", "ship a trained run as a small model directory (models/NAME)"),
     "compare": ("hrl.compare:main", "controllers' evaluations side by side (table and figures)"),
     "tune-alc": ("lhd_taichi.alc_tuning:main", "tune the admittance controller in simulation"),
+    "view": ("lhd_taichi.viewer:main", "view a recording (interactive Open3D window, or MP4/PLY offscreen)"),
+    "soil": ("soil_mpm.cli:main", "soil studies: collapse | repose | blade | hydrostatic against references"),
 }
 BENCHES = {
     "soil": ("soil_mpm.bench:main", "MPM soil throughput with a digging tool"),
