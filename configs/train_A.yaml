@@ -22,7 +22,8 @@ ma:
 mpa:
   preset: fast
   sac: {buffer_size: 5000, batch_size: 32, learning_starts: 4, updates_per_step: 16, policy_frequency: 1,
-        prior_fraction: 0.5, prior_buffer_size: 1000, bc_weight: 0.4}
+        prior_fraction: 0.5, prior_buffer_size: 1000, bc_weight: 0.4,
+        gamma: 0.95}   # per loading: ~20 loadings, a pile's life (models/A was trained with 0.995)
   net: {image_fc: [128, 128, 128], vector_fc: [], trunk_fc: [128]}
 mpa_prior_controller: edge
 mpa_prior_loadings: 10

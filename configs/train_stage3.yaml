@@ -16,7 +16,7 @@ init_mpa: runs/stage2/checkpoints/last.pt
 ma: {preset: paper}
 mpa:
   preset: paper
-  sac: {buffer_size: 100000, learning_starts: 256}
+  sac: {buffer_size: 100000, learning_starts: 256, gamma: 0.95}   # per loading: a horizon of ~20 loadings, one pile's life
   net: {image_fc: [128, 128, 128], vector_fc: [], trunk_fc: [128]}
 curriculum:
   - {until_loadings: 0, loadings_per_pile: 20, max_generation: 2}

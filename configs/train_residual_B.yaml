@@ -1,0 +1,39 @@
+# Controller B as a residual MA (issue 12, docs/hrl.md 2.2): the MA's action is clip(a_ALC + beta * pi(s)), the
+# policy's mean starts at exactly zero (net.zero_init_mean), so training starts at the tuned admittance
+# controller and SAC learns the correction. Energy penalty on (the paper's B), random positions.
+# The published RLPD (10 critics, random 2-critic minimum, LayerNorm, UTD 10) is `ma: {preset: rlpd}`; on two CPU
+# cores it costs ~25x the `fast` preset per step, so this config keeps `fast` (DroQ, UTD 4) and the RLPD prior
+# buffer (half of each batch from the teacher's loadings).
+kind: options
+seed: 21
+out_dir: runs/B_residual
+env: {id: lhd/Mucking-v0, kwargs: {config: env, overrides: {pile: {loadings_per_pile: 1000000}, reward: {energy_penalty: true}}}}
+total_loadings: 400
+checkpoint_every: 5
+log_every: 200
+high_level: random
+train_ma: true
+train_mpa: false
+# the teacher: stepped every control step; its action is the residual's base and every row's BC label (0 here)
+teacher: alc:configs/alc_tuned.yaml
+residual_beta: 0.5
+# what the ALC decides on, named (remove them for the paper's observation exactly)
+ma_obs_extras: [alc_action, alc_phase, alc_dig_time, alc_force, alc_ground_speed]
+ma:
+  preset: fast
+  # sigma >= 0.15 before the tanh: beta * sigma = 0.075 of executed command, above the 0.05 joystick deadband
+  sac: {prior_fraction: 0.5, prior_buffer_size: 20000, bc_weight: 0.1, learning_starts: 256,
+        updates_per_step: 4, policy_frequency: 4, buffer_size: 100000, target_entropy: -8.0, sigma_min: 0.15}
+  net: {zero_init_mean: true}
+# the teacher's own loadings (zero residual) fill the prior buffer; the critics learn its values offline
+# (no entropy term in the targets), the actor stays at zero residual (BC towards label 0)
+prior_loadings: 10
+pretrain_updates: 2000
+alpha_after_pretrain: 0.005
+actor_warmup_updates: 1000
+actor_lr_after_pretrain: 3.0e-5
+freeze_normalizer_after_pretrain: true
+curriculum:
+  - {until_loadings: 60,  loadings_per_pile: 10, max_generation: 0}
+  - {until_loadings: 150, loadings_per_pile: 15, max_generation: 1}
+  - {until_loadings: 0,   loadings_per_pile: 20, max_generation: 2}
