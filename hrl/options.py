@@ -47,6 +47,14 @@ class OptionsTrainer(Run):
             raise ValueError(f"init_mpa given but this run has no MPA (high_level: {cfg.high_level})")
         # an agent started from an earlier stage keeps that stage's network shapes (the file's `net`)
         init = {n: _agent_state(ckpt.load(p), n, p) for n, p in (("ma", cfg.init_ma), ("mpa", cfg.init_mpa)) if p}
+        t_init = init.get("ma", {}).get("teacher")
+        t_here = None if self.teacher is None else self.teacher.state()
+        if "ma" in init:  # the initial MA's residual and extra inputs must be this run's
+            def key(t):
+                return (0.0, []) if t is None else (float(t["beta"]), list(t["extras"]))
+            if key(t_init) != key(t_here):
+                raise ValueError(f"init_ma {cfg.init_ma} was trained with teacher {t_init}, this config has {t_here}: "
+                                 "set teacher, residual_beta and ma_obs_extras to match")
         ma_cfg, mpa_cfg = (_with_net(c, init[n]) if n in init else c for n, c in (("ma", cfg.ma), ("mpa", cfg.mpa)))
         self.ma = SAC(self.env.observation_space, self.env.action_space, ma_cfg, cfg.device, seed=cfg.seed)
         if self.teacher is not None:  # shipped with the policy: `lhd eval --ma sac:...` rebuilds the same MA

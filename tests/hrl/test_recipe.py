@@ -285,3 +285,68 @@ def test_mpa_image_holds_no_part_of_the_loader():
     assert abs(core.last_m.front_pos[0] - env.cfg.start_x) < 0.5  # parked at its start pose
     # and at the start pose the camera still sees no part of it
     assert np.array_equal(env.position_observation(), core.mpa_cam.render(core.scene(with_vehicle=False)))
+
+
+def test_residual_run_end_to_end(tmp_path, tiny):
+    raw = tiny(tmp_path / "rr", total_loadings=2, teacher=TOY_TEACHER, residual_beta=0.5, ma_obs_extras=["alc_action"],
+               prior_loadings=1, pretrain_updates=10, actor_lr_after_pretrain=1e-5, alpha_after_pretrain=0.005)
+    raw["ma"]["sac"].update(prior_fraction=0.5, bc_weight=0.1, sigma_min=0.15, learning_starts=10)
+    raw["ma"]["net"]["zero_init_mean"] = True
+    tr = OptionsTrainer(load_train_config(raw))
+    r = tr.train()
+    n = len(tr.ma.prior)
+    assert n == r["prior_steps"] and np.all(tr.ma.prior.labels[:n] == 0.0) and np.all(tr.ma.prior.actions[:n] == 0.0)
+    assert r["ma_updates"] > 0 and len(tr.ma.buffer) == r["steps"]
+    assert tr.ma.buffer.has_label[:len(tr.ma.buffer)].all()  # online rows carry the teacher's label (0) too
+
+
+# ---- lhd tune-alc ------------------------------------------------------------------------------------------------
+def _fake_loadings(cfg, params, plan, loadings, env=None):
+    """A stand-in for the simulator: mass peaks at f_ref = 1.0e5 N, seeded by the pile seed."""
+    out = []
+    for shape, seed in plan:
+        rng = np.random.default_rng(seed)
+        for k in range(loadings):
+            m = 12e3 - 4e3 * np.log(params["f_ref"] / 1.0e5) ** 2 + rng.normal(0, 200)
+            out.append({"mass": m, "duration": 12.0, "energy": 1.5e6, "failure": bool(params["dig_throttle"] < 0.45)})
+    return out
+
+
+def test_tune_alc_cma_improves_and_resumes(tmp_path, monkeypatch):
+    from lhd_taichi import alc_tuning as t
+    monkeypatch.setattr(t, "run_loadings", _fake_loadings)
+    monkeypatch.setattr(t, "_worker_env", lambda: None)
+    st, out = tmp_path / "state.pkl", tmp_path / "tuned.yaml"
+    args = ["--generations", "2", "--popsize", "8", "--piles", "2", "--loadings", "1", "--workers", "1",
+            "--state", str(st), "--out", str(out)]
+    assert t.main(args) == 0
+    import pickle
+    s1 = pickle.load(open(st, "rb"))
+    assert s1["gen"] == 2 and len(s1["history"]) == 2
+    assert len(s1["incumbent"]["scores"]) >= 1
+    with pytest.raises(SystemExit, match="--resume"):
+        t.main(args)  # an existing state is never overwritten without --resume
+    assert t.main(["--resume", "--generations", "6", "--state", str(st)]) == 0
+    s2 = pickle.load(open(st, "rb"))
+    assert s2["gen"] == 6 and s2["history"][:2] == s1["history"]
+    inc = s2["incumbent"]
+    assert inc["from_gen"] >= 0 and abs(np.log(inc["params"]["f_ref"] / 1.0e5)) < abs(np.log(1.5))
+    logged = [l for l in open(tmp_path / "evaluations.jsonl")]
+    assert len(logged) == 6 * 9  # 8 candidates + the re-evaluated incumbent per generation
+    assert "f_ref" in open(out).read()
+    with pytest.raises(SystemExit):
+        t.parse_args(["--popsize", "4"])
+
+
+def test_tune_alc_unit_mapping_round_trips():
+    from lhd_taichi.alc import ALCConfig
+    from lhd_taichi import alc_tuning as t
+    from dataclasses import asdict
+    base = asdict(ALCConfig())
+    back = t.from_unit(t.to_unit(base), base)
+    for name, *_ in t.SPACE:
+        assert back[name] == pytest.approx(base[name], rel=1e-9)
+    recs = [{"mass": 10e3, "duration": 10.0, "energy": 1e6, "failure": False},
+            {"mass": 6e3, "duration": 48.0, "energy": 1e6, "failure": True}]
+    assert t.score(recs, "mass", 5.0) == pytest.approx(5.0 - 2.5)
+    assert t.score(recs, "productivity", 0.0) == pytest.approx(0.5)
