@@ -140,6 +140,9 @@ class CoupledWorld:
         self._soil_force = np.zeros((self.n_envs, 3))
         self._x_cache = None
         self._hm_cache: dict[int, Any] = {}
+        self._mask_cache: dict[int, Any] = {}
+        self._pos_cache: dict[int, np.ndarray] = {}
+        self._hm_state: dict[int, dict] = {}  # incremental heightmap per env (see _heightmap_update)
         self.prof = PhaseProfiler()  # per-phase timing, off by default (lhd bench env turns it on)
         self.last_substeps = 0
         self.soil_error: list[str | None] = [None] * self.n_envs  # set when the soil failed in an env
@@ -277,6 +280,7 @@ class CoupledWorld:
         """Remove env i's particles where mask (the bucket's contents, dumped): like
         `MPMSolver.remove_particles`, but with the remaining particles clamped inside the domain
         first (remove_particles re-checks them strictly and fails on wall-touching ones)."""
+        self._invalidate()  # the cached positions/masks are of the particles before the removal
         d = self.soil.export(i)
         keep = ~mask
         removed = float(mask.sum()) * self.soil.particle_mass(i)
@@ -401,8 +405,19 @@ class CoupledWorld:
         for j in np.flatnonzero((vmax > self.MAX_SOIL_SPEED) & has_soil):
             self.soil_error[j] = (f"soil blow-up: grid speed {vmax[j]:.0f} m/s > {self.MAX_SOIL_SPEED:.0f} m/s "
                                   f"in env {j} at soil time {self.soil.time:.3f} s; its pile was discarded")
+    # Per control step, for each env: one read of the particle positions (`_positions`, cached
+    # until the soil or the vehicle changes), the bucket's hull test on the particles inside the
+    # hull's world bounding box only (`_bucket_mask`, cached with the bucket pose it was computed
+    # at), and the heightmap updated in the columns whose particles moved or entered/left the
+    # bucket since it was last computed (`_hm_state`; equal to the full recomputation
+    # `heightmap_full`, tests/env/test_measure_incremental.py).
+    HULL_AABB_MARGIN = 1e-6  # m, around the hull's world bounding box (rounding of the frame change)
+
             self.soil.set_particles(int(j), np.zeros((0, 3)))
+        """The soil or a vehicle changed: drop the per-step caches (not the incremental heightmap
+        state, which compares against the positions it last saw)."""
             vs = self.soil.v_slice.to_numpy()
+        self._pos_cache = {}
             vs[j] = 0.0
             self.soil.v_slice.from_numpy(vs)
             has_soil[j] = False
@@ -417,10 +432,22 @@ class CoupledWorld:
     def _invalidate(self):
         self._x_cache = None
         self._hm_cache = {}
-
     def _positions(self, i: int) -> np.ndarray:
-        # whole-field read once per control step, shared by all envs' queries
-        if self._x_cache is None:
+        """Env i's particle positions (float64, read-only by convention), cached until invalidated."""
+        c = self._pos_cache.get(i)
+        if c is None:
+            c = self._pos_cache[i] = self._read_positions(i)
+        return c
+
+        self._mask_cache = {}
+
+    def _read_positions(self, i: int) -> np.ndarray:
+        """Env i's particle positions (n, 3) from the solver: the one place the world reads them
+        (MPMSolver.positions(env) when the solver has it, else the whole `x` field once per step)."""
+        pos_fn = getattr(self.soil, "positions", None)
+        if callable(pos_fn):
+            return np.asarray(pos_fn(i), dtype=np.float64)
+        if self._x_cache is None:  # whole-field read once per control step, shared by all envs
             self._x_cache = (self.soil.x.to_numpy(), self.soil.n_part.to_numpy())
         x, n = self._x_cache
         return x[i, :int(n[i])].astype(np.float64)
@@ -431,7 +458,36 @@ class CoupledWorld:
         return (self._positions(i) - pos) @ quat_to_matrix(quat)
 
     def _in_bucket_mask(self, i: int, local: np.ndarray | None = None) -> np.ndarray:
-        return inside_hull(self._bucket_local(i) if local is None else local, self.hull_eqs)
+        """Particles inside the bucket's hull: the full test over every particle (given `local`,
+        bucket-frame positions), else the cached, prefiltered `_bucket_mask`."""
+        if local is not None:
+            return inside_hull(local, self.hull_eqs)
+        return self._bucket_mask(i)
+
+    def _bucket_mask(self, i: int) -> np.ndarray:
+        """(n,) bool: env i's particles inside the bucket's hull. The hull test (`inside_hull`)
+        runs on the particles inside the hull's world-frame bounding box only; cached with the
+        bucket pose and particle state it was computed for."""
+        pos, quat = self.vehicles[i].bucket_pose()
+        pos, quat = np.asarray(pos, float), np.asarray(quat, float)
+        key = (tuple(pos), tuple(quat))
+        c = self._mask_cache.get(i)
+        if c is not None and c[0] == key:
+            return c[1]
+        x = self._positions(i)
+        R = quat_to_matrix(quat)
+        hw = pos + np.asarray(self.tool.hull_points, float) @ R.T
+        lo = hw.min(axis=0) - self.HULL_AABB_MARGIN
+        hi = hw.max(axis=0) + self.HULL_AABB_MARGIN
+        cand = np.flatnonzero((x[:, 0] >= lo[0]) & (x[:, 0] <= hi[0]))
+        if len(cand):
+            xc = x[cand]
+            cand = cand[np.all((xc[:, 1:] >= lo[1:]) & (xc[:, 1:] <= hi[1:]), axis=1)]
+        mask = np.zeros(len(x), dtype=bool)
+        if len(cand):
+            mask[cand[inside_hull((x[cand] - pos) @ R, self.hull_eqs)]] = True
+        self._mask_cache[i] = (key, mask)
+        return mask
 
     def _in_tool_mask(self, i: int, margin: float = 0.0, local: np.ndarray | None = None) -> np.ndarray:
         """Particles inside any of the bucket's plates (oriented boxes), each inflated by `margin` [m]."""
@@ -446,7 +502,13 @@ class CoupledWorld:
     def loaded_mass(self, i: int) -> float:
         if self.soil.particle_count(i) == 0:
             return 0.0
-        return float(self._in_bucket_mask(i).sum()) * self.soil.particle_mass(i)
+        return float(self._bucket_mask(i).sum()) * self.soil.particle_mass(i)
+
+    def loaded_mass_full(self, i: int) -> float:
+        """`loaded_mass` by the hull test on every particle (the reference for the prefiltered one)."""
+        if self.soil.particle_count(i) == 0:
+            return 0.0
+        return float(inside_hull(self._bucket_local(i), self.hull_eqs).sum()) * self.soil.particle_mass(i)
 
     def _measure(self, i: int, ev: dict) -> Measurements:
         veh = self.vehicles[i]
@@ -469,21 +531,75 @@ class CoupledWorld:
         return self._m[i]
 
     def heightmap(self, i: int):
+    def heightmap_full(self, i: int):
+        """`heightmap` recomputed from every particle (the reference for the incremental one)."""
+        hf = np.zeros(self.n_hx * self.n_hy)
+        if self.soil.particle_count(i) > 0:
+            x = self._positions(i)
+            x = x[~inside_hull(self._bucket_local(i), self.hull_eqs)]
+            np.maximum.at(hf, self._columns(x), x[:, 2] + 0.5 * self.p_spacing[2])
+        return (hf.reshape(self.n_hx, self.n_hy), self.hx0 + 0.5 * HEIGHTMAP_DX, self.hy0 + 0.5 * HEIGHTMAP_DX,
+                HEIGHTMAP_DX)
+
+    def _columns(self, x: np.ndarray) -> np.ndarray:
+        """Flat heightmap column index of positions x (n, 3)."""
+        ix = np.clip(((x[:, 0] - self.hx0) / HEIGHTMAP_DX).astype(int), 0, self.n_hx - 1)
+        iy = np.clip(((x[:, 1] - self.hy0) / HEIGHTMAP_DX).astype(int), 0, self.n_hy - 1)
+        return ix * self.n_hy + iy
+
+    #: above this fraction of changed particles the heightmap is recomputed from all of them
+    HM_FULL_FRACTION = 0.3
+
+    def _heightmap_update(self, i: int) -> np.ndarray:
+        """Env i's flat heightmap, brought up to date from its state at the last call: the columns
+        holding (before or now) a particle whose position or in-bucket flag changed are recomputed
+        from the particles now in them; the rest are unchanged (same particles, same max)."""
+        ncol = self.n_hx * self.n_hy
+        half = 0.5 * self.p_spacing[2]
+        if self.soil.particle_count(i) == 0:
+            self._hm_state.pop(i, None)
+            return np.zeros(ncol)
+        x = self._positions(i)
+        inb = self._bucket_mask(i)
+        st = self._hm_state.get(i)
+        n = len(x)
+        if st is None or len(st["x"]) != n:
+            col = self._columns(x)
+            h = np.zeros(ncol)
+            out = ~inb
+            np.maximum.at(h, col[out], x[out, 2] + half)
+            self._hm_state[i] = {"x": x.copy(), "inb": inb.copy(), "col": col, "h": h}
+            return h
+        changed = np.flatnonzero((x != st["x"]).any(axis=1) | (inb != st["inb"]))
+        if len(changed) == 0:
+            return st["h"]
+        h, col = st["h"], st["col"]
+        if len(changed) > self.HM_FULL_FRACTION * n:
+            col[:] = self._columns(x)
+            h[:] = 0.0
+            out = ~inb
+            np.maximum.at(h, col[out], x[out, 2] + half)
+        else:
+            newcol = self._columns(x[changed])
+            cols = np.union1d(col[changed], newcol)
+            col[changed] = newcol
+            hit = np.zeros(ncol, dtype=bool)
+            hit[cols] = True
+            sel = np.flatnonzero(hit[col] & ~inb)
+            h[cols] = 0.0
+            np.maximum.at(h, col[sel], x[sel, 2] + half)
+        st["x"][changed] = x[changed]
+        st["inb"] = inb.copy()
+        return h
+
         """(h (nx, ny), x0, y0, dx): top of the particles outside the bucket per 0.32 m column
-        over the soil domain (x from the domain's open end to the face), 0 = floor."""
+        over the soil domain (x from the domain's open end to the face), 0 = floor. Updated
+        incrementally (only the columns whose particles changed since the last call); a fresh
+        array each control step."""
         if i in self._hm_cache:
             return self._hm_cache[i]
         with self.prof("surface"):
-            return self._heightmap(i)
-
-    def _heightmap(self, i: int):
-        h = np.zeros((self.n_hx, self.n_hy))
-        if self.soil.particle_count(i) > 0:
-            x = self._positions(i)
-            x = x[~self._in_bucket_mask(i)]
-            ix = np.clip(((x[:, 0] - self.hx0) / HEIGHTMAP_DX).astype(int), 0, self.n_hx - 1)
-            iy = np.clip(((x[:, 1] - self.hy0) / HEIGHTMAP_DX).astype(int), 0, self.n_hy - 1)
-            np.maximum.at(h.reshape(-1), ix * self.n_hy + iy, x[:, 2] + 0.5 * self.p_spacing[2])
+            h = self._heightmap_update(i).reshape(self.n_hx, self.n_hy).copy()
         # vertices at column centres
         out = (h, self.hx0 + 0.5 * HEIGHTMAP_DX, self.hy0 + 0.5 * HEIGHTMAP_DX, HEIGHTMAP_DX)
         self._hm_cache[i] = out
@@ -496,7 +612,7 @@ class CoupledWorld:
         return self.vehicles[i].lidar_rays()
 
     def particles(self, i: int) -> np.ndarray:
-        return self._positions(i)
+        return self._positions(i).copy()
 
     def close(self) -> None:
         for v in self.vehicles:
