@@ -280,7 +280,6 @@ class CoupledWorld:
         """Remove env i's particles where mask (the bucket's contents, dumped): like
         `MPMSolver.remove_particles`, but with the remaining particles clamped inside the domain
         first (remove_particles re-checks them strictly and fails on wall-touching ones)."""
-        self._invalidate()  # the cached positions/masks are of the particles before the removal
         d = self.soil.export(i)
         keep = ~mask
         removed = float(mask.sum()) * self.soil.particle_mass(i)
@@ -289,6 +288,7 @@ class CoupledWorld:
                                 d["C"][keep], d["state"][keep])
         rm[i] += removed
         self.soil.removed_mass = rm
+        self._invalidate()  # the cached positions/masks are of the particles before the removal
         return removed
 
     def save_pile(self, i: int) -> dict:
@@ -405,19 +405,8 @@ class CoupledWorld:
         for j in np.flatnonzero((vmax > self.MAX_SOIL_SPEED) & has_soil):
             self.soil_error[j] = (f"soil blow-up: grid speed {vmax[j]:.0f} m/s > {self.MAX_SOIL_SPEED:.0f} m/s "
                                   f"in env {j} at soil time {self.soil.time:.3f} s; its pile was discarded")
-    # Per control step, for each env: one read of the particle positions (`_positions`, cached
-    # until the soil or the vehicle changes), the bucket's hull test on the particles inside the
-    # hull's world bounding box only (`_bucket_mask`, cached with the bucket pose it was computed
-    # at), and the heightmap updated in the columns whose particles moved or entered/left the
-    # bucket since it was last computed (`_hm_state`; equal to the full recomputation
-    # `heightmap_full`, tests/env/test_measure_incremental.py).
-    HULL_AABB_MARGIN = 1e-6  # m, around the hull's world bounding box (rounding of the frame change)
-
             self.soil.set_particles(int(j), np.zeros((0, 3)))
-        """The soil or a vehicle changed: drop the per-step caches (not the incremental heightmap
-        state, which compares against the positions it last saw)."""
             vs = self.soil.v_slice.to_numpy()
-        self._pos_cache = {}
             vs[j] = 0.0
             self.soil.v_slice.from_numpy(vs)
             has_soil[j] = False
@@ -429,16 +418,20 @@ class CoupledWorld:
         return envs or [int(getattr(err, "env", 0))]
 
     # ------------------------------------------------------------------ measurements
-    def _invalidate(self):
-        self._x_cache = None
-        self._hm_cache = {}
-    def _positions(self, i: int) -> np.ndarray:
-        """Env i's particle positions (float64, read-only by convention), cached until invalidated."""
-        c = self._pos_cache.get(i)
-        if c is None:
-            c = self._pos_cache[i] = self._read_positions(i)
-        return c
+    # Per control step, for each env: one read of the particle positions (`_positions`, cached
+    # until the soil or the vehicle changes), the bucket's hull test on the particles inside the
+    # hull's world bounding box only (`_bucket_mask`, cached with the bucket pose it was computed
+    # at), and the heightmap updated in the columns whose particles moved or entered/left the
+    # bucket since it was last computed (`_hm_state`; equal to the full recomputation
+    # `heightmap_full`, tests/env/test_measure_incremental.py).
+    HULL_AABB_MARGIN = 1e-6  # m, around the hull's world bounding box (rounding of the frame change)
 
+    def _invalidate(self):
+        """The soil or a vehicle changed: drop the per-step caches (not the incremental heightmap
+        state, which compares against the positions it last saw)."""
+        self._x_cache = None
+        self._pos_cache = {}
+        self._hm_cache = {}
         self._mask_cache = {}
 
     def _read_positions(self, i: int) -> np.ndarray:
@@ -451,6 +444,13 @@ class CoupledWorld:
             self._x_cache = (self.soil.x.to_numpy(), self.soil.n_part.to_numpy())
         x, n = self._x_cache
         return x[i, :int(n[i])].astype(np.float64)
+
+    def _positions(self, i: int) -> np.ndarray:
+        """Env i's particle positions (float64, read-only by convention), cached until invalidated."""
+        c = self._pos_cache.get(i)
+        if c is None:
+            c = self._pos_cache[i] = self._read_positions(i)
+        return c
 
     def _bucket_local(self, i: int) -> np.ndarray:
         """Env i's particle positions in the bucket frame."""
@@ -531,6 +531,19 @@ class CoupledWorld:
         return self._m[i]
 
     def heightmap(self, i: int):
+        """(h (nx, ny), x0, y0, dx): top of the particles outside the bucket per 0.32 m column
+        over the soil domain (x from the domain's open end to the face), 0 = floor. Updated
+        incrementally (only the columns whose particles changed since the last call); a fresh
+        array each control step."""
+        if i in self._hm_cache:
+            return self._hm_cache[i]
+        with self.prof("surface"):
+            h = self._heightmap_update(i).reshape(self.n_hx, self.n_hy).copy()
+        # vertices at column centres
+        out = (h, self.hx0 + 0.5 * HEIGHTMAP_DX, self.hy0 + 0.5 * HEIGHTMAP_DX, HEIGHTMAP_DX)
+        self._hm_cache[i] = out
+        return out
+
     def heightmap_full(self, i: int):
         """`heightmap` recomputed from every particle (the reference for the incremental one)."""
         hf = np.zeros(self.n_hx * self.n_hy)
@@ -591,19 +604,6 @@ class CoupledWorld:
         st["x"][changed] = x[changed]
         st["inb"] = inb.copy()
         return h
-
-        """(h (nx, ny), x0, y0, dx): top of the particles outside the bucket per 0.32 m column
-        over the soil domain (x from the domain's open end to the face), 0 = floor. Updated
-        incrementally (only the columns whose particles changed since the last call); a fresh
-        array each control step."""
-        if i in self._hm_cache:
-            return self._hm_cache[i]
-        with self.prof("surface"):
-            h = self._heightmap_update(i).reshape(self.n_hx, self.n_hy).copy()
-        # vertices at column centres
-        out = (h, self.hx0 + 0.5 * HEIGHTMAP_DX, self.hy0 + 0.5 * HEIGHTMAP_DX, HEIGHTMAP_DX)
-        self._hm_cache[i] = out
-        return out
 
     def vehicle_boxes(self, i: int):
         return self.vehicles[i].vehicle_boxes()
