@@ -251,19 +251,11 @@ class CoupledWorld:
         self._invalidate()
 
     def _reset_soil_history(self, i: int) -> None:
-        """Make env i's soil run independent of what ran before a pile (re)load: zero its grid-speed
-        record (the CFL substep count reads it) and the solver's substep counter (the phase of its
-        sleep checks; resetting it only shifts that phase for the other envs). With several envs
-        the CFL substep count is shared (the max over envs), so a batched run is reproducible as
-        a whole (same seeds, same call sequence), not env by env. Reads solver internals
-        (`v_slice`, `_substep_count`) until soil_mpm offers this as an API."""
-        soil = self.soil
-        if hasattr(soil, "v_slice"):
-            vs = soil.v_slice.to_numpy()
-            vs[i] = 0.0
-            soil.v_slice.from_numpy(vs)
-        if hasattr(soil, "_substep_count"):
-            soil._substep_count = 0
+        """Make env i's soil run independent of what ran before a pile (re)load: its grid-speed
+        record (the CFL substep count reads it) and the phase of the solver's zone checks.
+        With several envs the CFL substep count is shared (the max over envs), so a batched run
+        is reproducible as a whole (same seeds, same call sequence), not env by env."""
+        self.soil.reset_history(i)
 
     def _clamp_inside(self, x: np.ndarray) -> np.ndarray:
         """Move particles that sit on or just outside a wall (the solver tolerates up to one cell
@@ -396,24 +388,19 @@ class CoupledWorld:
     MAX_SOIL_SPEED = 30.0
 
     def _guard_soil_speed(self, has_soil: np.ndarray) -> None:
-        """Before a soil step: an env whose fastest grid node moves faster than MAX_SOIL_SPEED
-        has blown up; its soil is emptied (so that the CFL substep count of the shared solver
-        does not explode for every env) and its loading ends as a soil failure."""
-        if not hasattr(self.soil, "v_slice"):
-            return
-        vmax = self.soil.v_slice.to_numpy().max(axis=1)
+        """Before a soil step: an env whose fastest grid node moved faster than MAX_SOIL_SPEED
+        in the last step has blown up; its soil is emptied (so that the CFL substep count of the
+        shared solver does not explode for every env) and its loading ends as a soil failure."""
+        vmax = self.soil.max_grid_speed()
         for j in np.flatnonzero((vmax > self.MAX_SOIL_SPEED) & has_soil):
             self.soil_error[j] = (f"soil blow-up: grid speed {vmax[j]:.0f} m/s > {self.MAX_SOIL_SPEED:.0f} m/s "
                                   f"in env {j} at soil time {self.soil.time:.3f} s; its pile was discarded")
             self.soil.set_particles(int(j), np.zeros((0, 3)))
-            vs = self.soil.v_slice.to_numpy()
-            vs[j] = 0.0
-            self.soil.v_slice.from_numpy(vs)
+            self.soil.reset_history(int(j))
             has_soil[j] = False
 
     def _failed_envs(self, err) -> list[int]:
-        nan = self.soil.err_nan.to_numpy() if hasattr(self.soil, "err_nan") else np.zeros(self.n_envs)
-        esc = self.soil.err_esc.to_numpy() if hasattr(self.soil, "err_esc") else np.zeros(self.n_envs)
+        nan, esc = self.soil.error_counts()
         envs = [j for j in range(self.n_envs) if nan[j] or esc[j]]
         return envs or [int(getattr(err, "env", 0))]
 

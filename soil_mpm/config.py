@@ -76,6 +76,11 @@ class ResolutionConfig:
     lattice: str = "full"
     cfl: float = 0.4                     # dt = cfl * dx / (c_p + |v|max)
     max_dt: float = 5e-3                 # s, upper bound on the substep
+    # P2G partitions: the active list is split into this many contiguous chunks, each scattered
+    # serially into a private grid copy, summed in a fixed order in the grid pass (deterministic,
+    # no float atomics, work for this many threads however small the zone). A fixed setting,
+    # not the thread count, so a run gives the same bits on 1 or 2 threads.
+    p2g_partitions: int = 2
 
     @property
     def particles_per_cell(self) -> float:
@@ -90,6 +95,7 @@ class ResolutionConfig:
         require(self.lattice in ("full", "checkerboard"), f"resolution 'lattice' must be 'full' or 'checkerboard', got '{self.lattice}'")
         require(0 < self.cfl <= 0.9, f"resolution 'cfl' must be in (0, 0.9], got {self.cfl}")
         require(self.max_dt > 0, f"resolution 'max_dt' must be > 0, got {self.max_dt}")
+        require(1 <= self.p2g_partitions <= 8, f"resolution 'p2g_partitions' must be in [1, 8], got {self.p2g_partitions}")
 
 
 @dataclass
@@ -112,23 +118,23 @@ class ToolConfig:
 
 @dataclass
 class SleepConfig:
-    """Particles at rest and away from the tool sleep: their (constant) grid contribution is
-    cached on a static grid and they skip stress update and grid-to-particle transfer."""
+    """The active zone (soil_mpm/zone.py): particles at rest outside the zone merge into the
+    static terrain ("sleep"); terrain inside the zone, or next to grid nodes that lost their
+    balance, is activated again. ``enabled: false`` simulates every particle (no terrain)."""
     enabled: bool = True
-    v_sleep: float = 0.02                # m/s: a particle slower than this ...
-    t_sleep: float = 0.25                # s: ... for this long falls asleep
-    v_wake: float = 0.05                 # m/s: a sleeper wakes when a grid node next to it moves faster
+    zone_margin: float = 1.0             # m: the zone is the tool's bounding box grown by this on every side
+    v_sleep: float = 0.02                # m/s: an active particle outside the zone slower than this ...
+    t_sleep: float = 0.25                # s: ... for this long merges into the terrain
+    v_wake: float = 0.05                 # m/s: terrain wakes when a grid node next to it moves faster
     a_wake: float = 2.0                  # m/s^2: ... or when a static node's unbalanced acceleration exceeds this
-    check_every: int = 4                 # substeps between wake checks of sleepers
-    tool_margin_cells: float = 1.5       # sleepers within this distance of the tool's box wake up
-    rebuild_every: int = 256             # substeps between exact rebuilds of the static grid
+    check_every: int = 4                 # substeps between merge/activation passes
 
     def __post_init__(self) -> None:
         check_finite(self)
         require(self.v_sleep > 0 and self.v_wake > 0 and self.a_wake > 0 and self.t_sleep > 0,
                 "sleep thresholds must be > 0")
-        require(self.check_every >= 1 and self.rebuild_every >= 1, "sleep 'check_every'/'rebuild_every' must be >= 1")
-        require(self.tool_margin_cells >= 1.0, f"sleep 'tool_margin_cells' must be >= 1, got {self.tool_margin_cells}")
+        require(self.check_every >= 1, "sleep 'check_every' must be >= 1")
+        require(self.zone_margin > 0, f"sleep 'zone_margin' must be > 0 m, got {self.zone_margin}")
 
 
 @dataclass

@@ -26,17 +26,16 @@ def test_mass_conservation_and_grid_transfer(fresh, block):
     assert s.particle_count(0) == n0
     assert s.total_mass(0) == m0
     assert math.isclose(float(s.export(0)["mass"].sum()), m0, rel_tol=1e-12)
-    # grid mass after a particle-to-grid transfer equals the particle mass (f32 sums)
-    s.sleep_all(0)  # half asleep, half awake: both grids must add up
-    st = s.state.to_numpy()
-    st[0, : n0 // 2] = 0
-    s.state.from_numpy(st)
-    s._rebuild_static()
-    s.k_p2g(1e-3)
-    grid_m = float(s.g4.to_numpy()[0, ..., 3].sum(dtype=np.float64) + s.sm.to_numpy()[0].sum(dtype=np.float64))
-    assert grid_m == pytest.approx(m0, rel=1e-5)
-    s.g4.fill(0)
-    s.slice_hit.fill(0)
+    # the grid carries the particles' mass: a P2G of the active particles plus the terrain's
+    # static grid, with half the particles merged into the terrain (f32 B-spline weights)
+    assert s.grid_mass(0) == pytest.approx(m0, rel=1e-5)
+    s.sleep_all(0)
+    x = s.export(0)
+    st = x["state"].copy()
+    st[: n0 // 2] = 0
+    s.set_particles(0, x["x"], x["v"], x["stress"], x["J"], x["C"], st)
+    assert s.active_count(0) == n0 // 2
+    assert s.grid_mass(0) == pytest.approx(m0, rel=1e-5)
 
 
 def _heap(s, block, rng):
@@ -277,7 +276,8 @@ def test_mohr_coulomb_return_mapping_lands_on_the_yield_surface(solver):
     (f = 0), ordered, no higher than the apex; with psi = 0 the mean stress changes only
     through the elastic coupling (plastic volume change zero); elastic states are untouched."""
     import taichi as ti
-    s = solver
+    from soil_mpm.constitutive import mc_return
+    from soil_mpm.linalg3 import eigvals
     N = 4000
     rng = np.random.default_rng(7)
     M = rng.normal(size=(N, 3, 3)) * 2e4
@@ -291,9 +291,9 @@ def test_mohr_coulomb_return_mapping_lands_on_the_yield_surface(solver):
     @ti.kernel
     def run():
         for i in range(N):
-            ev = s._eigvals(A[i])
+            ev = eigvals(A[i])
             ev_f[i] = ev
-            out[i] = s._mc_return(ev, lam, G, ti.sin(phi), 0.0, c)
+            out[i] = mc_return(ev, lam, G, ti.sin(phi), 0.0, c)
 
     run()
     ev = ev_f.to_numpy().astype(float)
@@ -315,19 +315,42 @@ def test_mohr_coulomb_return_mapping_lands_on_the_yield_surface(solver):
     assert np.allclose(o[plane].sum(axis=1), ev[plane].sum(axis=1), rtol=1e-4, atol=5.0)
 
 
-def test_drucker_prager_option_and_tension_cutoff_run(fresh, block):
+def test_drucker_prager_option_runs(fresh, block):
     s = fresh
     x = block(s, (2.6, -0.8, 0.0), (3.6, 0.8, 1.2))
     s.set_material(0, model="drucker_prager", cohesion=2e3, friction_angle_deg=35.0)
-    s.set_material(1, cohesion=6e3, tension_cutoff=1e3)
     s.set_particles(0, x)
-    s.set_particles(1, x)
     z0 = x[:, 2].max()
     for _ in range(8):
         s.step(0.05)
-    for e in (0, 1):
-        d = s.export(e)
-        assert np.all(np.isfinite(d["stress"]))
-        assert d["x"][:, 2].max() < z0 + 0.05
-    st = s.export(1)["stress"]
-    assert np.linalg.eigvalsh(st).max() <= 1e3 + 1.0, "principal stress above the tension cut-off"
+    d = s.export(0)
+    assert np.all(np.isfinite(d["stress"]))
+    assert d["x"][:, 2].max() < z0 + 0.05
+
+
+@pytest.mark.parametrize("model", ["mohr_coulomb", "drucker_prager"])
+def test_tension_cutoff_caps_the_tension_of_a_stretched_block(fresh, block, model):
+    """A strongly cohesive block pulled apart (initial velocity v_x = a (x - x_c), 0.5 %/step):
+    without a cut-off (env 0, tension limited only by the apex c / tan(phi) = 87 kPa) its
+    principal tension grows well past 1 kPa; with a 1 kPa cut-off (env 1) none exceeds it."""
+    s = fresh
+    s.set_sleeping(False)
+    x = block(s, (2.0, -0.6, 0.2), (3.4, 0.6, 0.8))
+    xc = x[:, 0].mean()
+    a = 0.5  # 1/s stretching rate along x
+    v = np.zeros_like(x)
+    v[:, 0] = a * (x[:, 0] - xc)
+    C = np.zeros((len(x), 3, 3))
+    C[:, 0, 0] = a  # the affine (APIC) part of the same velocity field
+    tc = 1e3
+    for e, cut in ((0, -1.0), (1, tc)):
+        s.set_material(e, model=model, cohesion=50e3, friction_angle_deg=30.0, tension_cutoff=cut)
+        s.set_particles(e, x, v, C=C)
+    top = []
+    for _ in range(3):
+        s.step(0.01)
+        top.append([np.linalg.eigvalsh(s.export(e)["stress"]).max() for e in (0, 1)])
+    top = np.array(top)
+    print(f"max principal stress, no cut-off: {top[:, 0].round(0)} Pa; cut-off {tc:.0f} Pa: {top[:, 1].round(0)} Pa")
+    assert top[:, 0].max() > 10 * tc, "the stretched block never reached tension: the case shows nothing"
+    assert top[:, 1].max() <= tc * 1.01 + 1.0, "principal stress above the tension cut-off"

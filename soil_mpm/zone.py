@@ -1,0 +1,148 @@
+"""The active zone and the static terrain (Taichi functions and kernels mixed into the solver).
+
+The pile is split into two kinds of particles:
+
+* **active** particles are simulated: they are listed in a compact list ``alist`` (in particle
+  order, so every pass over them is deterministic) and every per-substep loop (P2G, grid,
+  G2P, the merge test) runs over that list only;
+* **terrain** particles (state ASLEEP) are the soil at rest: frozen position and stress, no
+  per-substep cost. Their mass and stress divergence live on a static grid (``sm``, ``sf``)
+  that the grid update adds to the active particles' grid, so the zone rests on and is
+  confined by the terrain (geostatic support).
+
+The **zone** is the tool's bounding box grown by ``zone.margin`` on every side (the bucket,
+its contents and the passive wedge ahead of the cutting edge). Terrain inside it is activated;
+active particles outside it merge back into the terrain once they have been at rest for
+``zone.t_rest``. Terrain outside the zone also wakes where the grid says it lost its balance:
+a static-only node next to the active soil whose unbalanced acceleration exceeds
+``zone.a_wake``, or a node moving faster than ``zone.v_wake`` (support removed, an avalanche).
+
+The static grid is accumulated in 64-bit fixed point: a particle's contribution is the same
+integer when it merges and when it wakes, so the terrain's grid is exact at all times (mass is
+conserved to the bit, no periodic rebuild) and its sums do not depend on the order of the
+atomic adds (runs stay bit-for-bit deterministic with parallel merging and waking).
+"""
+import taichi as ti
+
+from .boundary import in_box
+
+ACTIVE, WANT_SLEEP, ASLEEP, FAILED = 0, 1, 2, 3
+MASS_SCALE = float(2 ** 24)   # fixed-point units per kg on the static grid
+FORCE_SCALE = float(2 ** 16)  # fixed-point units per N
+
+
+@ti.func
+def to_fixed(v, scale):
+    return ti.cast(ti.floor(ti.cast(v, ti.f64) * scale + 0.5), ti.i64)
+
+
+class ZoneMixin:
+    """Active list, terrain grid, merging and activation of MPMSolver (see solver.py)."""
+
+    @ti.func
+    def _static_add(self, e, p, sign):
+        """Add (sign = 1) or remove (sign = -1) terrain particle p's constant grid contribution:
+        its mass and its stress divergence (the P2G stress term without dt)."""
+        pm = self.rho[e] * self.p_vol
+        base, fx, w = self._weights(self.x[e, p])
+        stress = (-self.p_vol * self.J[e, p] * 4.0 * self.inv_dx * self.inv_dx) * self.sig[e, p]
+        for i, j, k in ti.static(ti.ndrange(3, 3, 3)):
+            offs = ti.Vector([i, j, k])
+            dpos = (offs.cast(ti.f32) - fx) * self.dx
+            wt = w[i][0] * w[j][1] * w[k][2]
+            I = base + offs
+            fm = to_fixed(wt * pm, MASS_SCALE)
+            ff = stress @ dpos * wt
+            ti.atomic_add(self.sm[e, I], sign * fm)
+            for a in ti.static(range(3)):
+                ti.atomic_add(self.sf[e, I][a], sign * to_fixed(ff[a], FORCE_SCALE))
+
+    @ti.func
+    def _zone_box(self, e):
+        return self.t_lo[e] - self.zone_margin, self.t_hi[e] + self.zone_margin
+
+    @ti.kernel
+    def k_zone_update(self, zone_on: ti.i32):
+        """After a check substep: merge calm particles into the terrain, activate terrain in the
+        zone or next to unbalanced nodes, and rebuild the active list where it changed."""
+        # merge (active list only)
+        for e, k in ti.ndrange(self.E, self.nmax_act[None]):
+            if k < self.n_act[e]:
+                p = self.alist[e, k]
+                if self.state[e, p] == WANT_SLEEP:
+                    self.v[e, p] = ti.Vector([0.0, 0.0, 0.0])
+                    self.C[e, p] = ti.Matrix.zero(ti.f32, 3, 3)
+                    self.state[e, p] = ASLEEP
+                    self._static_add(e, p, 1)
+                    self.changed[e] = 1
+        # activation (terrain): a cheap test per terrain particle, O(pile) every check_every
+        # substeps; the per-substep loops never visit the terrain
+        for e, p in ti.ndrange(self.E, self.nmax_part[None]):
+            if p < self.n_part[e] and self.state[e, p] == ASLEEP:
+                xp = self.x[e, p]
+                wake = 0
+                if zone_on == 0:
+                    wake = 1
+                elif self.tool_on[e]:
+                    lo, hi = self._zone_box(e)
+                    wake = in_box(xp, lo, hi)
+                if wake == 0:
+                    Ib = ti.cast((xp - ti.Vector([self.ox, self.oy, self.oz])) * self.inv_dx, ti.i32)
+                    for a, b in ti.static(ti.ndrange(2, 2)):
+                        if self.chit[e, Ib[0] + a, Ib[1] + b] > 0:
+                            for c in ti.static(range(2)):
+                                if self.gwake[e, Ib + ti.Vector([a, b, c])]:
+                                    wake = 1
+                if wake:
+                    self._static_add(e, p, -1)
+                    self.state[e, p] = ACTIVE
+                    self.calm[e, p] = 0.0
+                    self.changed[e] = 1
+        for e in range(self.E):
+            self.full_check[e] = 0
+        self._f_compact()
+
+    @ti.func
+    def _f_compact(self):
+        """Rebuild the active list of every env flagged in ``changed`` (particle order)."""
+        ti.loop_config(block_dim=1)
+        for e in range(self.E):
+            if self.changed[e]:
+                cnt = 0
+                for p in range(self.n_part[e]):
+                    if self.state[e, p] <= WANT_SLEEP:
+                        self.alist[e, cnt] = p
+                        cnt += 1
+                self.n_act[e] = cnt
+                self.changed[e] = 0
+        for _ in range(1):
+            m = 0
+            for e in range(self.E):
+                m = ti.max(m, self.n_act[e])
+            self.nmax_act[None] = m
+
+    @ti.kernel
+    def k_terrain_rebuild(self, e: ti.i32):
+        """Env e's static grid from scratch (after its particles or stresses were replaced)."""
+        for i, j, k in ti.ndrange(self.NX, self.NY, self.NZ):
+            self.sm[e, i, j, k] = 0
+            self.sf[e, i, j, k] = ti.Vector([0, 0, 0], ti.i64)
+        for p in range(self.n_part[e]):
+            if self.state[e, p] == ASLEEP:
+                self._static_add(e, p, 1)
+        self.changed[e] = 1
+        self.full_check[e] = 1
+        self._f_compact()
+
+    @ti.kernel
+    def k_set_state(self, e: ti.i32, frm: ti.i32, to: ti.i32):
+        """Every particle of env e in state `frm` (ACTIVE also takes WANT_SLEEP) goes to `to`;
+        the caller rebuilds the terrain grid."""
+        for p in range(self.n_part[e]):
+            st = self.state[e, p]
+            if st == frm or (frm == ACTIVE and st == WANT_SLEEP):
+                self.state[e, p] = to
+                self.calm[e, p] = 0.0
+                if to == ASLEEP:
+                    self.v[e, p] = ti.Vector([0.0, 0.0, 0.0])
+                    self.C[e, p] = ti.Matrix.zero(ti.f32, 3, 3)
