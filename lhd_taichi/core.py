@@ -26,7 +26,7 @@ from .config import PILE_SHAPES, EnvConfig
 from .measurements import SCALAR_NAMES, Measurements
 from .profiling import profiler_of
 from .rewards import ma_step_terms, mpa_reward, pile_edge_spread, r_p
-from .sensors import DepthCamera, FrameStacker, Lidar, Scene, boxes_mesh, heightmap_mesh
+from .sensors import DepthCamera, FrameStacker, Lidar, Scene, SceneCache, boxes_mesh, heightmap_mesh
 
 N_SCALARS = len(SCALAR_NAMES)
 RESET_OPTION_KEYS = ("target_y", "pile_shape", "reset_pile", "generation", "density", "penetration_scaling",
@@ -82,6 +82,8 @@ class LoadingCore:
         self.world = world
         self.i = index
         self.drift_mesh = drift_mesh
+        self.scene_cache = SceneCache(drift_mesh)
+        self.layered_scene = True  # False: the reference Scene rebuilt every frame
         self.ma_cam = DepthCamera(cfg.ma_camera, cfg.depth_dtype)
         self.mpa_cam = DepthCamera(cfg.mpa_camera, cfg.depth_dtype)
         self.lidar = Lidar(cfg.lidar)
@@ -185,14 +187,20 @@ class LoadingCore:
     def _scaled_scalars(self, m: Measurements) -> np.ndarray:
         return m.scalars(self.target_y) * self.scale
 
-    def scene(self, with_vehicle: bool = True) -> Scene:
-        h, x0, y0, dx = self.world.heightmap(self.i)
-        soil = heightmap_mesh(h, x0, y0, dx)
+    def scene(self, with_vehicle: bool = True):
+        """This step's ray-casting scene (drift + soil surface, + the vehicle's boxes): a
+        `LayeredScene` from the env's `SceneCache` (the drift built once, the soil only when the
+        heightmap changed), or with `layered_scene = False` the single `Scene` rebuilt from
+        scratch (the reference; same images)."""
+        hm = self.world.heightmap(self.i)
         veh = None
         if with_vehicle:
             cam_pos, _ = self.ma_cam.pose(self.last_m.front_pos, self.last_m.front_yaw)
             veh = boxes_mesh(self.world.vehicle_boxes(self.i), exclude_point=cam_pos)
-        return Scene(self.drift_mesh, soil, veh)
+        if not self.layered_scene:
+            h, x0, y0, dx = hm
+            return Scene(self.drift_mesh, heightmap_mesh(h, x0, y0, dx), veh)
+        return self.scene_cache.scene(hm, veh)
 
     def observation(self) -> dict[str, np.ndarray]:
         m = self.last_m

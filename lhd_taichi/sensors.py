@@ -138,6 +138,101 @@ class Scene:
         return out["t_hit"].numpy().reshape(shape)
 
 
+class HeightmapMesh:
+    """The soil heightmap's triangle mesh kept between frames: the triangles and the vertices'
+    x, y are built once per grid (`heightmap_mesh`); `update(h, x0, y0, dx)` writes the heights
+    into the vertices in place and returns whether any changed. `mesh()` equals
+    `heightmap_mesh(h, x0, y0, dx)` of the last update."""
+
+    def __init__(self):
+        self.key = None
+        self.verts: np.ndarray | None = None
+        self.tris: np.ndarray | None = None
+        self._h: np.ndarray | None = None
+
+    def update(self, heights: np.ndarray, x0: float, y0: float, dx: float) -> bool:
+        h = np.asarray(heights, dtype=np.float32)
+        key = (h.shape, float(x0), float(y0), float(dx))
+        if key != self.key:
+            self.verts, self.tris = heightmap_mesh(h, x0, y0, dx)
+            self.key, self._h = key, h.copy()
+            return True
+        if np.array_equal(h, self._h):
+            return False
+        if not np.all(np.isfinite(h)):
+            raise ValueError("heightmap_mesh: heights contain NaN/inf")
+        self.verts[:, 2] = h.ravel()
+        self._h[...] = h
+        return True
+
+    def mesh(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.verts, self.tris
+
+
+def build_raycasting_scene(*meshes: tuple[np.ndarray, np.ndarray] | None):
+    """An Open3D RaycastingScene of the given meshes (None or empty ones skipped), its BVH
+    committed now (Open3D builds it lazily at the first cast) so that the build is paid here."""
+    o3d = _o3d()
+    sc = o3d.t.geometry.RaycastingScene()
+    n = 0
+    for m in meshes:
+        if m is None or len(m[1]) == 0:
+            continue
+        v, t = m
+        sc.add_triangles(o3d.core.Tensor(np.ascontiguousarray(v, dtype=np.float32)),
+                         o3d.core.Tensor(np.ascontiguousarray(t, dtype=np.uint32)))
+        n += 1
+    if n == 0:
+        return None
+    sc.cast_rays(o3d.core.Tensor(np.array([[0, 0, 0, 0, 0, 1]], dtype=np.float32)))  # commit the BVH
+    return sc
+
+
+class LayeredScene:
+    """A frame's scene as separately built layers (same `cast` as `Scene`): the nearest hit over
+    the terrain layers (drift, soil surface) and, with_vehicle, the vehicle layer. The nearest hit
+    over layers is the nearest hit over their union, so it renders what `Scene` renders; the
+    layers let the static drift be built once and the soil only when the surface changed."""
+
+    def __init__(self, terrain_layers: Sequence, vehicle_layer=None):
+        self._o3d = _o3d()
+        self.terrain_layers = [s for s in terrain_layers if s is not None]
+        self.vehicle_layer = vehicle_layer
+
+    def cast(self, origins: np.ndarray, dirs: np.ndarray, with_vehicle: bool = True) -> np.ndarray:
+        o3d = self._o3d
+        shape = origins.shape[:-1]
+        rays = o3d.core.Tensor(np.concatenate([origins.reshape(-1, 3), dirs.reshape(-1, 3)], axis=1).astype(np.float32))
+        layers = self.terrain_layers + ([self.vehicle_layer] if with_vehicle and self.vehicle_layer is not None else [])
+        t = np.full(int(np.prod(shape)), np.inf, dtype=np.float32)
+        for sc in layers:
+            np.minimum(t, sc.cast_rays(rays)["t_hit"].numpy(), out=t)
+        return t.reshape(shape)
+
+
+class SceneCache:
+    """Builds each control step's `LayeredScene` for one env: the drift layer once, the soil layer
+    only when the heightmap changed (its mesh updated in place, `HeightmapMesh`), the vehicle's
+    boxes every frame (a few hundred triangles)."""
+
+    def __init__(self, drift_mesh: tuple[np.ndarray, np.ndarray]):
+        self.drift_mesh = drift_mesh
+        self._drift = None
+        self._soil_mesh = HeightmapMesh()
+        self._soil = None
+        self.soil_builds = 0
+
+    def scene(self, heightmap, vehicle_mesh: tuple[np.ndarray, np.ndarray] | None = None) -> LayeredScene:
+        if self._drift is None:
+            self._drift = build_raycasting_scene(self.drift_mesh)
+        h, x0, y0, dx = heightmap
+        if self._soil_mesh.update(h, x0, y0, dx) or self._soil is None:
+            self._soil = build_raycasting_scene(self._soil_mesh.mesh())
+            self.soil_builds += 1
+        veh = build_raycasting_scene(vehicle_mesh) if vehicle_mesh is not None else None
+        return LayeredScene([self._drift, self._soil], veh)
+
+
 class DepthCamera:
     """Pinhole depth camera; `render(scene, base_pos, base_yaw)` returns a (1, H, W) image."""
 
