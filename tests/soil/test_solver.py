@@ -116,7 +116,9 @@ def test_bucket_pushed_into_bed_meets_resistance_and_wakes_soil(fresh, block):
     assert s.active_count(0) > 0
     assert np.mean(fx[-10:]) < -1000.0, "soil pushes back on the bucket (-x)"
     pos, q = s.tool_pose(0)
-    assert pos[0] == pytest.approx(1.2 + 1.6 * 0.8, abs=1e-3)
+    # the tool advanced with the soil's clock (within half a substep of the 0.8 s stepped)
+    assert abs(s.clock_lead) <= 0.5 * s.stable_dt() + 1e-9
+    assert pos[0] == pytest.approx(1.2 + 1.6 * (0.8 + s.clock_lead), abs=1e-4)
     m_in = s.mass_in_hull(0, hull_world(b, pos, q))
     assert m_in > 50.0
     assert s.total_mass(0) == len(x) * s.particle_mass(0)
