@@ -2,7 +2,7 @@
 preset: train
 material:
   model: mohr_coulomb        # or drucker_prager (cone fitted to MC, compression meridian)
-  youngs_modulus: 3.0e6      # Pa  [modelling shortcut: soft bulk muck; see docs]
+  youngs_modulus: 1.0e6      # Pa  [modelling shortcut: soft bulk muck, chosen for the substep; see docs]
   poisson_ratio: 0.3
   friction_angle_deg: 50.0   # [paper]
   cohesion: 6000.0           # Pa [paper]
@@ -15,8 +15,9 @@ tool:
   margin_cells: 0.5
   penetration_force_scaling: 1.0   # neutral; the paper samples 5..8 per pile
   edge_band_cells: 1.0
-sleep:
+sleep:                       # the active zone (soil_mpm/zone.py)
   enabled: true
+  zone_margin: 0.64          # m around the tool's box (2 cells at 0.32 m; docs: zone margin)
 domain:
   x_min: 15.0                # m; the drift face is at drift.length (configs/drift.yaml)
 pile:
@@ -24,8 +25,8 @@ pile:
   mass: 350000.0             # kg (about 25 loadings of 13 t)
 presets:
   train:                     # about the paper's 0.32 m AGX terrain grid
-    resolution: {dx: 0.32, ppc: [2, 2, 2], cfl: 0.4, max_dt: 5.0e-3}
+    resolution: {dx: 0.32, ppc: [2, 2, 2], cfl: 0.5, max_dt: 1.0e-2}
   train_fast:                # train grid with half the particles (4 per cell, tetrahedral pattern)
-    resolution: {dx: 0.32, ppc: [2, 2, 2], lattice: checkerboard, cfl: 0.4, max_dt: 5.0e-3}
+    resolution: {dx: 0.32, ppc: [2, 2, 2], lattice: checkerboard, cfl: 0.5, max_dt: 1.0e-2}
   fidelity:
-    resolution: {dx: 0.10, ppc: [2, 2, 2], cfl: 0.4, max_dt: 2.0e-3}
+    resolution: {dx: 0.10, ppc: [2, 2, 2], cfl: 0.5, max_dt: 4.0e-3}

@@ -1,10 +1,16 @@
 """`lhd bench soil`: MPM throughput for a settled default pile with a bucket digging into it.
 
 Prints one JSON line: particles, active_particles (mean during the dig), particle_substeps_per_s
-(all particles x substeps / wall s: the effective rate, sleepers included),
+(all particles x substeps / wall s: the effective rate, terrain included),
 active_particle_substeps_per_s, realtime_factor (simulated s per wall s), threads,
-peak_rss_mb and context. Pile generation/settling (cached under .cache/piles) and kernel
+peak_rss_mb and context. The bucket is pushed at `--speed` into the pile's toe in soil steps
+of `--step` s (default 1/64 s, the coupled world's physics step), its pose set before every
+step as the world does. Pile generation/settling (cached under .cache/piles) and kernel
 compilation are excluded from the timing and reported separately.
+
+Unless `--no-compare`, the same push is run again with the active zone off (every particle
+simulated: the solver without terrain) and the JSON's `zone_off` entry gives its bucket mass,
+mean push force and realtime factor beside the zone's (`zone_vs_off`: ratios).
 """
 from __future__ import annotations
 
@@ -18,8 +24,44 @@ import time
 import numpy as np
 
 
-def run(preset: str = "train", seconds: float = 2.0, speed: float = 1.6, n_envs: int = 1, control_dt: float = 0.02,
-        threads: int | None = None, shape: str = "convex", sleep: bool = True) -> dict:
+def _push(s, bucket, n_envs, speed, step, seconds):
+    """Push the bucket at `speed` into the toe of env 0..n-1's pile; returns the timing record."""
+    from .tools import hull_world
+    yc, xe = s.pile_edge(0)
+    x0 = float(np.nanmin(xe)) - 0.4
+    pos = np.tile([x0, 0.0, 0.08], (n_envs, 1))
+    quat = np.tile([0.0, 0.0, 0.0, 1.0], (n_envs, 1))
+    vel = np.tile([speed, 0.0, 0.0], (n_envs, 1))
+    # compile every kernel (the zone's check substeps included) outside the timing
+    t_c = time.time()
+    s.set_tool_state(pos, quat, vel)
+    for _ in range(max(2, int(0.1 / step))):
+        s.step(step)
+    compile_s = time.time() - t_c
+    s.set_tool_state(pos, quat, vel)
+    n_steps = int(round(seconds / step))
+    subs, act, forces = 0, [], []
+    t0, c0 = time.perf_counter(), time.process_time()
+    for i in range(n_steps):
+        p = np.stack([s.tool_pose(e)[0] for e in range(n_envs)])
+        s.set_tool_state(p, quat, vel)
+        r = s.step(step)
+        subs += r.substeps
+        forces.append(r.force[0])
+        if i % 8 == 0:
+            act.append(s.active_count())
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    pos_w, q_w = s.tool_pose(0)
+    m_in = s.mass_in_hull(0, hull_world(bucket, pos_w, q_w))
+    forces = np.array(forces)
+    tail = forces[-max(1, int(round(0.5 / step))):].mean(axis=0)
+    return {"wall": wall, "cpu": cpu, "subs": subs, "act": float(np.mean(act)), "mass": m_in,
+            "force_tail": tail, "force_mean": forces.mean(axis=0), "compile_s": compile_s}
+
+
+def run(preset: str = "train", seconds: float = 2.0, speed: float = 1.6, n_envs: int = 1, step: float = 1.0 / 64,
+        threads: int | None = None, shape: str = "convex", sleep: bool = True, pile_mass: float | None = None,
+        compare: bool = True, pile_depth: float | None = None) -> dict:
     from . import runtime
     rt = runtime.init(threads=threads)
     from . import piles
@@ -27,55 +69,60 @@ def run(preset: str = "train", seconds: float = 2.0, speed: float = 1.6, n_envs:
     from .solver import MPMSolver
     from .tools import make_bucket
     t_setup = time.time()
-    cfg = load_soil_config(preset=preset, overrides={"sleep": {"enabled": bool(sleep)}})
+    over = {"sleep": {"enabled": bool(sleep)}}
+    if pile_mass is not None:
+        over["pile"] = {"mass": float(pile_mass)}
+    cfg = load_soil_config(preset=preset, overrides=over)
     mp = int(1.15 * cfg.pile.mass / (cfg.material.density - cfg.material.density_spread) /
              (cfg.resolution.dx ** 3 / cfg.resolution.particles_per_cell))
-    s = MPMSolver(n_envs, mp, cfg)
+    from dataclasses import replace
+    from lhd_common.drift import load_drift
+    drift = load_drift()
+    if pile_depth is not None:  # a longer pile region (the drift's cross-section and face unchanged)
+        drift = replace(drift, pile_depth=float(pile_depth))
+        if drift.pile_start_x - 1.0 < cfg.domain.x_min:
+            raise ValueError(f"--pile-depth {pile_depth} m reaches beyond the soil domain (x_min = {cfg.domain.x_min} m)")
+    s = MPMSolver(n_envs, mp, cfg, drift)
     for e in range(n_envs):
         piles.default_pile(s, e, shape)
     bucket = make_bucket()
     s.set_tool_geometry(bucket)
-    yc, xe = s.pile_edge(0)
-    x0 = float(np.nanmin(xe)) - 0.4
-    pos = np.tile([x0, 0.0, 0.08], (n_envs, 1))
-    quat = np.tile([0.0, 0.0, 0.0, 1.0], (n_envs, 1))
-    vel = np.tile([speed, 0.0, 0.0], (n_envs, 1))
-    s.set_tool_state(pos, quat, vel)
-    s.step(control_dt)  # compile everything
-    s.set_tool_state(pos, quat, vel)
     setup_s = time.time() - t_setup
-    n_steps = int(round(seconds / control_dt))
-    subs, act, forces = 0, [], []
-    t0 = time.perf_counter()
-    c0 = time.process_time()
-    for i in range(n_steps):
-        r = s.step(control_dt)
-        subs += r.substeps
-        forces.append(r.force[0])
-        if i % 10 == 0:
-            act.append(s.active_count())
-    wall = time.perf_counter() - t0
-    cpu = time.process_time() - c0
-    npart = s.particle_count()
-    pos_w, q_w = s.tool_pose(0)
-    from .tools import hull_world
-    m_in = s.mass_in_hull(0, hull_world(bucket, pos_w, q_w))
-    forces = np.array(forces)
-    return {
-        "bench": "soil", "preset": preset, "n_envs": n_envs, "particles": npart,
-        "active_particles": int(np.mean(act)) if act else 0,
+    r = _push(s, bucket, n_envs, speed, step, seconds)
+    npart, subs, wall = s.particle_count(), r["subs"], r["wall"]
+    out = {
+        "bench": "soil", "preset": preset, "n_envs": n_envs, "particles": npart, "pile_t": round(cfg.pile.mass / 1e3, 1),
+        "pile_depth_m": drift.pile_depth,
+        "active_particles": int(r["act"]),
         "particle_substeps_per_s": round(npart * subs / wall),
-        "active_particle_substeps_per_s": round(float(np.mean(act)) * subs / wall) if act else 0,
+        "active_particle_substeps_per_s": round(r["act"] * subs / wall),
         "realtime_factor": round(seconds / wall, 3),
+        "wall_s_per_simulated_s": round(wall / seconds, 4),
         "substeps_per_s_wall": round(subs / wall, 1), "substep_dt": round(seconds / subs, 6),
-        "simulated_s": seconds, "wall_s": round(wall, 3), "cpu_s": round(cpu, 3),
-        "cpu_utilisation": round(cpu / wall, 2), "tool_speed": speed,
-        "threads": rt["threads"], "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
-        "setup_s": round(setup_s, 2), "sleeping": bool(sleep), "dx": cfg.resolution.dx,
-        "ppc": list(cfg.resolution.ppc), "lattice": cfg.resolution.lattice, "bucket_mass_kg": round(m_in, 1),
-        "mean_force_last_0.5s_N": [round(float(v), 1) for v in forces[-int(0.5 / control_dt):].mean(axis=0)],
-        "cpu_count": os.cpu_count(), "load_avg_1min": round(os.getloadavg()[0], 2),
+        "simulated_s": seconds, "step_s": round(step, 6), "wall_s": round(wall, 3), "cpu_s": round(r["cpu"], 3),
+        "cpu_utilisation": round(r["cpu"] / wall, 2), "tool_speed": speed,
+        "threads": rt["threads"], "setup_s": round(setup_s, 2), "compile_s": round(r["compile_s"], 2),
+        "zone": bool(sleep), "zone_margin_m": cfg.sleep.zone_margin, "dx": cfg.resolution.dx,
+        "youngs_modulus": cfg.material.youngs_modulus, "cfl": cfg.resolution.cfl,
+        "substep_schedule": cfg.resolution.substep_schedule,
+        "ppc": list(cfg.resolution.ppc), "lattice": cfg.resolution.lattice, "bucket_mass_kg": round(r["mass"], 1),
+        "mean_force_N": [round(float(v), 1) for v in r["force_mean"]],
+        "mean_force_last_0.5s_N": [round(float(v), 1) for v in r["force_tail"]],
     }
+    if compare and sleep:
+        s.set_sleeping(False)
+        for e in range(n_envs):
+            piles.default_pile(s, e, shape)
+        r0 = _push(s, bucket, n_envs, speed, step, seconds)
+        out["zone_off"] = {"realtime_factor": round(seconds / r0["wall"], 3), "bucket_mass_kg": round(r0["mass"], 1),
+                           "mean_force_N": [round(float(v), 1) for v in r0["force_mean"]],
+                           "active_particles": int(r0["act"])}
+        out["zone_vs_off"] = {"bucket_mass": round(r["mass"] / max(r0["mass"], 1e-9), 4),
+                              "mean_push_force": round(float(r["force_mean"][0] / r0["force_mean"][0]), 4),
+                              "speed_up": round(r0["wall"] / wall, 2)}
+    out.update({"peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
+                "cpu_count": os.cpu_count(), "load_avg_1min": round(os.getloadavg()[0], 2)})
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -83,12 +130,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--preset", default="train", choices=["train", "train_fast", "fidelity"])
     ap.add_argument("--seconds", type=float, default=2.0, help="simulated seconds of digging")
     ap.add_argument("--speed", type=float, default=1.6, help="tool speed, m/s")
+    ap.add_argument("--step", type=float, default=1.0 / 64, help="soil step (s) between tool updates")
     ap.add_argument("--envs", type=int, default=1)
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--shape", default="convex")
-    ap.add_argument("--no-sleep", action="store_true", help="disable sleeping particles")
+    ap.add_argument("--pile-mass", type=float, default=None, help="pile mass in kg (default: the config's)")
+    ap.add_argument("--pile-depth", type=float, default=None,
+                    help="length of the pile region along the drift, m (default: configs/drift.yaml's; 14 fits 700 t)")
+    ap.add_argument("--no-sleep", "--no-zone", dest="no_zone", action="store_true",
+                    help="switch the active zone off (every particle simulated)")
+    ap.add_argument("--no-compare", action="store_true", help="skip the zone-off comparison run")
     a = ap.parse_args(argv)
-    res = run(a.preset, a.seconds, a.speed, a.envs, threads=a.threads, shape=a.shape, sleep=not a.no_sleep)
+    if a.pile_mass is not None and not (a.pile_mass > 0 and np.isfinite(a.pile_mass)):
+        ap.error(f"--pile-mass must be a positive number of kg, got {a.pile_mass}")
+    res = run(a.preset, a.seconds, a.speed, a.envs, a.step, threads=a.threads, shape=a.shape, sleep=not a.no_zone,
+              pile_mass=a.pile_mass, compare=not a.no_compare, pile_depth=a.pile_depth)
     print(json.dumps(res))
     sys.stdout.flush()
     return 0

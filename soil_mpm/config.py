@@ -24,7 +24,7 @@ class MaterialConfig:
     at 3 MPa the confined self-weight strain at the bottom of a 3 m pile is rho*g*h/M ~ 2 %.
     """
     model: str = "mohr_coulomb"          # "mohr_coulomb" (principal-stress return) | "drucker_prager"
-    youngs_modulus: float = 3.0e6        # Pa [modelling shortcut: soft, see docstring]
+    youngs_modulus: float = 1.0e6        # Pa [modelling shortcut: soft, see docstring]
     poisson_ratio: float = 0.3           # - (K0 = nu/(1-nu) = 0.43 at rest)
     friction_angle_deg: float = 50.0     # deg [paper]
     cohesion: float = 6.0e3              # Pa [paper]
@@ -74,13 +74,17 @@ class ResolutionConfig:
     # "full": the ppc lattice; "checkerboard": every other point of it (i+j+k even), half the
     # particles with the same per-axis coverage (2x2x2 -> 4 per cell, tetrahedral pattern)
     lattice: str = "full"
-    cfl: float = 0.4                     # dt = cfl * dx / (c_p + |v|max)
-    max_dt: float = 5e-3                 # s, upper bound on the substep
+    cfl: float = 0.5                     # dt = cfl * dx / (c_p + |v|max)
+    max_dt: float = 1e-2                 # s, upper bound on the substep
     # P2G partitions: the active list is split into this many contiguous chunks, each scattered
     # serially into a private grid copy, summed in a fixed order in the grid pass (deterministic,
     # no float atomics, work for this many threads however small the zone). A fixed setting,
     # not the thread count, so a run gives the same bits on 1 or 2 threads.
     p2g_partitions: int = 2
+    # "carry": every substep is the CFL step and the soil's clock runs within half a substep of
+    # the caller's (a step of T takes round((T - lead) / dt) substeps), so no step loses time to
+    # rounding its substep count up; "uniform": ceil(T / dt) equal substeps, soil clock exact.
+    substep_schedule: str = "carry"
 
     @property
     def particles_per_cell(self) -> float:
@@ -95,6 +99,8 @@ class ResolutionConfig:
         require(self.lattice in ("full", "checkerboard"), f"resolution 'lattice' must be 'full' or 'checkerboard', got '{self.lattice}'")
         require(0 < self.cfl <= 0.9, f"resolution 'cfl' must be in (0, 0.9], got {self.cfl}")
         require(self.max_dt > 0, f"resolution 'max_dt' must be > 0, got {self.max_dt}")
+        require(self.substep_schedule in ("carry", "uniform"),
+                f"resolution 'substep_schedule' must be 'carry' or 'uniform', got '{self.substep_schedule}'")
         require(1 <= self.p2g_partitions <= 8, f"resolution 'p2g_partitions' must be in [1, 8], got {self.p2g_partitions}")
 
 
@@ -122,7 +128,7 @@ class SleepConfig:
     static terrain ("sleep"); terrain inside the zone, or next to grid nodes that lost their
     balance, is activated again. ``enabled: false`` simulates every particle (no terrain)."""
     enabled: bool = True
-    zone_margin: float = 1.0             # m: the zone is the tool's bounding box grown by this on every side
+    zone_margin: float = 0.64            # m: the zone is the tool's bounding box grown by this on every side
     v_sleep: float = 0.02                # m/s: an active particle outside the zone slower than this ...
     t_sleep: float = 0.25                # s: ... for this long merges into the terrain
     v_wake: float = 0.05                 # m/s: terrain wakes when a grid node next to it moves faster

@@ -216,6 +216,8 @@ class MPMSolver(BoundaryMixin, ZoneMixin):
         self._cp = np.zeros(E)             # p-wave speed per env
         self._n_host = [0] * E
         self._substep_count = 0
+        self._lead = 0.0                   # soil clock minus caller clock (substep_schedule "carry")
+        self._stamp = 0                    # substep stamp of the visited grid columns (chit)
         self.time = 0.0
         self.removed_mass = np.zeros(E)
         self.err_first.fill(2 ** 30)
@@ -371,6 +373,8 @@ class MPMSolver(BoundaryMixin, ZoneMixin):
         self.err_first.fill(2 ** 30)
         self._tool_host[:, 13] = 0.0
         self._substep_count = 0
+        self._stamp = 0
+        self._lead = 0.0
         self.time = 0.0
         self.removed_mass[:] = 0.0
         self._vmax[:] = 0.0
@@ -381,6 +385,7 @@ class MPMSolver(BoundaryMixin, ZoneMixin):
         of the merge/activation checks: a pile (re)loaded into env then runs as in a fresh solver."""
         self._vmax[self._check_env(env)] = 0.0
         self._substep_count = 0
+        self._lead = 0.0
 
     def lattice_points(self, lo, hi, rng: np.random.Generator | None = None, jitter: float = 0.0) -> np.ndarray:
         """Particle positions filling the box [lo, hi] on this solver's particle lattice
@@ -470,6 +475,7 @@ class MPMSolver(BoundaryMixin, ZoneMixin):
 
     @ti.kernel
     def k_tool_upload(self, h: ti.types.ndarray()):
+        ti.loop_config(serialize=True)
         for e in range(self.E):
             on = ti.cast(h[e, 13], ti.i32)
             self.tool_on[e] = on
@@ -521,26 +527,44 @@ class MPMSolver(BoundaryMixin, ZoneMixin):
             raise ValueError(f"step: damping must be >= 0, got {damping}")
         # the grid speed may grow by up to g*duration within the step
         dt_c = self.stable_dt(self.gravity * duration)
-        n = max(1, int(math.ceil(duration / dt_c - 1e-9)))
-        dt = duration / n
+        if self.cfg.resolution.substep_schedule == "carry" and duration >= dt_c:
+            # CFL substeps; the soil's clock leads the caller's by self._lead, |lead| <= dt/2
+            target = duration - self._lead
+            n = max(1, int(math.floor(target / dt_c + 0.5)))
+            dt = dt_c
+            self._lead = n * dt - target
+        else:
+            n = max(1, int(math.ceil(duration / dt_c - 1e-9)))
+            dt = duration / n
         self.k_step_begin()
         zone_on = 1 if self.sleep_on else 0
-        for _ in range(n):
+        for k in range(n):
             self._substep_count += 1
+            self._stamp += 1  # never reset (but by reset(), which clears chit): stamps only grow
+            stamp = self._stamp
             check = self._substep_count % self.check_every == 0
-            self.k_substep(dt, damping, 1 if check else 0, zone_on)
+            if k == 0:
+                self.k_p2g(dt, stamp)
+            # the next substep's P2G is fused into this one's G2P unless the active set may
+            # change (check substeps) or the step ends (the next dt is not known yet)
+            fuse = not (check or k == n - 1)
+            self.k_substep(dt, damping, 1 if check else 0, zone_on, stamp, fuse)
             if check:
-                self.k_zone_update(zone_on)
+                self.k_zone_update(zone_on, stamp)
+                if k < n - 1:
+                    self.k_p2g(dt, stamp + 1)
         self.k_readback(self._rb)
         self.time += duration
         self._vmax = self._rb[:, RB_VMAX].copy()
         self._check_errors()
-        f = self._rb[:, RB_F:RB_F + 3] / duration
-        t = self._rb[:, RB_T:RB_T + 3] / duration
+        # mean reaction over the soil's own interval (n dt; = duration up to the carried lead)
+        f = self._rb[:, RB_F:RB_F + 3] / (n * dt)
+        t = self._rb[:, RB_T:RB_T + 3] / (n * dt)
         return StepResult(force=f.copy(), torque=t.copy(), substeps=n, dt=dt)
 
     @ti.kernel
     def k_step_begin(self):
+        ti.loop_config(serialize=True)
         for e in range(self.E):
             self.imp_f[e] = ti.Vector([0.0, 0.0, 0.0], ti.f64)
             self.imp_t[e] = ti.Vector([0.0, 0.0, 0.0], ti.f64)
@@ -548,6 +572,7 @@ class MPMSolver(BoundaryMixin, ZoneMixin):
 
     @ti.kernel
     def k_readback(self, rb: ti.types.ndarray()):
+        ti.loop_config(serialize=True)
         for e in range(self.E):
             for a in ti.static(range(3)):
                 rb[e, RB_F + a] = self.imp_f[e][a]
@@ -560,6 +585,12 @@ class MPMSolver(BoundaryMixin, ZoneMixin):
             rb[e, RB_ESC] = self.err_esc[e]
             rb[e, RB_FIRST] = self.err_first[e]
             rb[e, RB_NACT] = self.n_act[e]
+
+    @property
+    def clock_lead(self) -> float:
+        """Soil clock minus the caller's (s): with substep_schedule "carry" the soil runs whole
+        CFL substeps and stays within half a substep of the sum of the step durations."""
+        return float(self._lead)
 
     def max_grid_speed(self) -> np.ndarray:
         """(E,) fastest grid node of each env during the last step, m/s."""
@@ -769,13 +800,12 @@ class MPMSolver(BoundaryMixin, ZoneMixin):
                 r = 1
         return r
 
+    # Taichi's CPU backend pays about 0.1 ms to dispatch each parallel loop on the project's
+    # machines (a trivial kernel launch costs 25 us): the substep has two parallel loops, the
+    # grid pass and a fused G2P + P2G for the next substep; small loops are serialised.
     @ti.kernel
-    def k_substep(self, dt: ti.f32, damping: ti.f32, check: ti.i32, zone_on: ti.i32):
-        """One substep in one launch; its top-level loops run one after the other."""
-        # 1. columns: none visited yet
-        for e, i, j in self.chit:
-            self.chit[e, i, j] = 0
-        # 2. P2G: partition c of env e's active list, serially into grid copy c
+    def k_p2g(self, dt: ti.f32, stamp: ti.i32):
+        """P2G of every active particle (partition c of env e's list into grid copy c)."""
         ti.loop_config(block_dim=1)
         for e, c in ti.ndrange(self.E, self.K):
             n = self.n_act[e]
@@ -783,30 +813,39 @@ class MPMSolver(BoundaryMixin, ZoneMixin):
             for k in range(c * n // self.K, (c + 1) * n // self.K):
                 p = self.alist[e, k]
                 if self.state[e, p] != FAILED:  # frozen until the list is compacted
-                    self._scatter(c, e, p, dt, pm)
-        # 3. on check substeps, also visit a one-column ring around the active soil: its
-        #    static-only nodes are tested for balance (terrain next to the zone that lost support)
+                    self._scatter(c, e, p, dt, pm, stamp)
+
+    @ti.kernel
+    def k_substep(self, dt: ti.f32, damping: ti.f32, check: ti.i32, zone_on: ti.i32, stamp: ti.i32,
+                  scatter_next: ti.template()):
+        """One substep (the grid holds this substep's P2G, columns stamped 2*stamp): grid update,
+        tool reaction, G2P; with scatter_next the P2G of the next substep (same dt) follows each
+        particle's G2P in the same loop."""
+        # 1. grid update of the visited columns; on check substeps also of a one-column ring
+        #    around them (its static-only nodes are tested for balance: terrain next to the
+        #    zone that lost support), or of every column after a terrain edit (full_check)
         for e, i, j in self.chit:
-            if check and self.chit[e, i, j] == 0:
-                hit = self.full_check[e]
+            visit = self.chit[e, i, j] == 2 * stamp
+            if check and not visit:
+                ring = self.full_check[e]
                 for a, b in ti.static(ti.ndrange((-1, 2), (-1, 2))):
                     ia = ti.min(ti.max(i + a, 0), self.NX - 1)
                     jb = ti.min(ti.max(j + b, 0), self.NY - 1)
-                    if self.chit[e, ia, jb] == 1:
-                        hit = 1
-                if hit:
-                    self.chit[e, i, j] = 2
-        # 4. grid update of the visited columns
-        for e, i, j in self.chit:
-            if self.chit[e, i, j] > 0:
+                    if self.chit[e, ia, jb] == 2 * stamp:
+                        ring = 1
+                if ring:
+                    visit = True
+                    self.chit[e, i, j] = 2 * stamp + 1
+            if visit:
                 self._grid_column(e, i, j, dt, damping, check)
-        # 5. reduce the tool's reaction and the grid speed; advance the tool
+        # 2. the tool's reaction and the grid speed; advance the tool (serial: small)
+        ti.loop_config(serialize=True)
         for e in range(self.E):
             fs = ti.Vector([0.0, 0.0, 0.0], ti.f64)
             ts = ti.Vector([0.0, 0.0, 0.0], ti.f64)
             vm = self.vmax_step[e]
             for i, j in ti.ndrange(self.NX, self.NY):
-                if self.chit[e, i, j] > 0:
+                if self.chit[e, i, j] >= 2 * stamp:
                     fs += self.col_f[e, i, j].cast(ti.f64)
                     ts += self.col_t[e, i, j].cast(ti.f64)
                     vm = ti.max(vm, self.col_v[e, i, j])
@@ -815,22 +854,34 @@ class MPMSolver(BoundaryMixin, ZoneMixin):
                 self.imp_f[e] += fs * dt
                 self.imp_t[e] += ts * dt
                 self._tool_advance(e, dt)
-        # 6. G2P, stress update, advection, errors, the merge test
-        for e, k in ti.ndrange(self.E, self.nmax_act[None]):
-            if k < self.n_act[e]:
-                p = self.alist[e, k]
-                if self.state[e, p] != FAILED:
-                    self._g2p(e, p, dt, zone_on)
+        # 3. G2P (stress update, advection, errors, the merge test) [+ P2G of the next substep]
+        if ti.static(scatter_next):
+            ti.loop_config(block_dim=1)
+            for e, c in ti.ndrange(self.E, self.K):
+                n = self.n_act[e]
+                pm = self.rho[e] * self.p_vol
+                for k in range(c * n // self.K, (c + 1) * n // self.K):
+                    p = self.alist[e, k]
+                    if self.state[e, p] != FAILED:
+                        self._g2p(e, p, dt, zone_on)
+                        if self.state[e, p] != FAILED:
+                            self._scatter(c, e, p, dt, pm, stamp + 1)
+        else:
+            for e, k in ti.ndrange(self.E, self.nmax_act[None]):
+                if k < self.n_act[e]:
+                    p = self.alist[e, k]
+                    if self.state[e, p] != FAILED:
+                        self._g2p(e, p, dt, zone_on)
 
     @ti.func
-    def _scatter(self, c, e, p, dt, pm):
+    def _scatter(self, c, e, p, dt, pm, stamp):
         xp = self.x[e, p]
         base, fx, w = self._weights(xp)
         stress = (-dt * self.p_vol * self.J[e, p] * 4.0 * self.inv_dx * self.inv_dx) * self.sig[e, p]
         affine = stress + pm * self.C[e, p]
         mv = pm * self.v[e, p]
         for a, b in ti.static(ti.ndrange(3, 3)):
-            self.chit[e, base[0] + a, base[1] + b] = 1
+            self.chit[e, base[0] + a, base[1] + b] = 2 * stamp
         for i, j, k in ti.static(ti.ndrange(3, 3, 3)):
             offs = ti.Vector([i, j, k])
             dpos = (offs.cast(ti.f32) - fx) * self.dx

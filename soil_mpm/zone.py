@@ -62,10 +62,11 @@ class ZoneMixin:
         return self.t_lo[e] - self.zone_margin, self.t_hi[e] + self.zone_margin
 
     @ti.kernel
-    def k_zone_update(self, zone_on: ti.i32):
+    def k_zone_update(self, zone_on: ti.i32, stamp: ti.i32):
         """After a check substep: merge calm particles into the terrain, activate terrain in the
         zone or next to unbalanced nodes, and rebuild the active list where it changed."""
-        # merge (active list only)
+        # merge (active list only; serial: a state test per particle, a few merges)
+        ti.loop_config(serialize=True)
         for e, k in ti.ndrange(self.E, self.nmax_act[None]):
             if k < self.n_act[e]:
                 p = self.alist[e, k]
@@ -89,7 +90,7 @@ class ZoneMixin:
                 if wake == 0:
                     Ib = ti.cast((xp - ti.Vector([self.ox, self.oy, self.oz])) * self.inv_dx, ti.i32)
                     for a, b in ti.static(ti.ndrange(2, 2)):
-                        if self.chit[e, Ib[0] + a, Ib[1] + b] > 0:
+                        if self.chit[e, Ib[0] + a, Ib[1] + b] >= 2 * stamp:
                             for c in ti.static(range(2)):
                                 if self.gwake[e, Ib + ti.Vector([a, b, c])]:
                                     wake = 1
@@ -98,6 +99,7 @@ class ZoneMixin:
                     self.state[e, p] = ACTIVE
                     self.calm[e, p] = 0.0
                     self.changed[e] = 1
+        ti.loop_config(serialize=True)
         for e in range(self.E):
             self.full_check[e] = 0
         self._f_compact()
@@ -105,7 +107,7 @@ class ZoneMixin:
     @ti.func
     def _f_compact(self):
         """Rebuild the active list of every env flagged in ``changed`` (particle order)."""
-        ti.loop_config(block_dim=1)
+        ti.loop_config(serialize=True)
         for e in range(self.E):
             if self.changed[e]:
                 cnt = 0
@@ -115,6 +117,7 @@ class ZoneMixin:
                         cnt += 1
                 self.n_act[e] = cnt
                 self.changed[e] = 0
+        ti.loop_config(serialize=True)
         for _ in range(1):
             m = 0
             for e in range(self.E):

@@ -1,0 +1,115 @@
+"""The active zone (soil_mpm/zone.py): exact mass through activation and merging, determinism,
+an undisturbed region that goes through the zone keeps its surface, bad input. Small world of
+tests/soil/conftest.py (dx = 0.2 m)."""
+import numpy as np
+import pytest
+
+from soil_mpm.tools import make_bucket, make_plate
+from soil_mpm.zone import ASLEEP
+
+
+def _settled_bed(s, block, top=0.6):
+    s.set_material(0, cohesion=0.0, friction_angle_deg=35.0)
+    x = block(s, (1.4, -1.4, 0.0), (4.0, 1.4, top))
+    s.set_particles(0, x)
+    for _ in range(10):
+        s.step(0.05, damping=4.0)
+    s.sleep_all(0)
+    assert s.active_count(0) == 0
+    return x
+
+
+def _dig(s, steps=40, speed=1.2):
+    """A small bucket driven into the bed and lifted out: many particles are activated; the
+    bucket is then removed (its load falls back) and the disturbed soil merges back."""
+    b = make_bucket(width=1.2, depth=0.8, height=0.6, thickness=0.05)
+    s.set_tool_geometry(b)
+    s.set_tool_state([0.9, 0.0, 0.06], [0, 0, 0, 1], [speed, 0, 0], env=0)
+    act, f = [], []
+    for _ in range(steps):
+        f.append(s.step(1.0 / 64).force[0].copy())
+        act.append(s.active_count(0))
+    s.set_tool_state(s.tool_pose(0)[0], [0, 0, 0, 1], [0, 0, 1.0], env=0)
+    for _ in range(steps // 2):
+        f.append(s.step(1.0 / 64).force[0].copy())
+        act.append(s.active_count(0))
+    s.disable_tool(0)
+    for _ in range(40):  # the disturbed soil comes to rest and merges back
+        s.step(1.0 / 32)
+        act.append(s.active_count(0))
+    return np.array(act), np.array(f)
+
+
+def test_mass_is_exact_through_activation_and_merging(fresh, block):
+    """Over a dig that activates terrain and merges it back: the particle count never changes,
+    the terrain's fixed-point grid equals (to the bit) the grid rebuilt from scratch from the
+    particles that are terrain at the end, and the grid carries the particles' mass."""
+    s = fresh
+    x = _settled_bed(s, block)
+    n0, m0 = len(x), s.total_mass(0)
+    act, _ = _dig(s)
+    assert act.max() > 200, "the dig activated almost nothing: the test shows nothing"
+    assert act[-1] < 0.5 * act.max(), "the disturbed soil did not merge back into the terrain"
+    assert s.particle_count(0) == n0 and s.total_mass(0) == m0
+    sm_inc, sf_inc = s.sm.to_numpy()[0].copy(), s.sf.to_numpy()[0].copy()
+    s.k_terrain_rebuild(0)
+    assert np.array_equal(s.sm.to_numpy()[0], sm_inc), "terrain mass drifted from its particles"
+    assert np.array_equal(s.sf.to_numpy()[0], sf_inc), "terrain stress force drifted from its particles"
+    assert int((s.export(0)["state"] == ASLEEP).sum()) > 0
+    assert s.grid_mass(0) == pytest.approx(m0, rel=1e-5)
+
+
+def test_a_dig_through_the_zone_is_bit_for_bit_repeatable(fresh, block):
+    s = fresh
+    runs = []
+    for _ in range(2):
+        s.reset()
+        for e in range(s.E):
+            s.set_material(e)
+        _settled_bed(s, block)
+        act, f = _dig(s, steps=24)
+        d = s.export(0)
+        runs.append((act, f, d["x"], d["stress"], d["state"]))
+    for a, b in zip(*runs):
+        assert np.array_equal(a, b)
+
+
+def test_undisturbed_soil_through_the_zone_keeps_its_surface(fresh, block):
+    """A plate sweeps across the drift above the bed without touching it (its zone reaches
+    0.3 m into the soil, away from the bed's free face): the soil it activates stays put and
+    merges back; the surface moves less than one particle spacing."""
+    s = fresh
+    x0 = _settled_bed(s, block)
+    h0, xc, _ = s.heightmap(0, res=0.2)
+    s.set_tool_geometry(make_plate([0, 0, 0], [0.3, 0.3, 0.05]))
+    s.set_tool_state([3.25, -1.2, 0.95], [0, 0, 0, 1], [0.0, 1.0, 0], env=0)
+    act = []
+    for _ in range(154):
+        s.step(1.0 / 64)
+        act.append(s.active_count(0))
+    s.disable_tool(0)
+    for _ in range(40):
+        s.step(1.0 / 32)
+        act.append(s.active_count(0))
+    assert max(act) > 100, "the zone never reached the soil: the test shows nothing"
+    assert act[-1] < 0.2 * max(act), "the activated soil did not merge back"
+    h1, _, _ = s.heightmap(0, res=0.2)
+    sp = float(s.p_spacing[2])
+    zone_x = xc >= 2.3  # the columns the zone swept (x in [2.31, 4.19])
+    dh = np.abs(h1 - h0)[zone_x].max()
+    assert dh < sp, f"surface moved {dh:.3f} m (spacing {sp} m)"
+    assert s.particle_count(0) == len(x0)
+
+
+def test_zone_smaller_than_a_cell_and_tool_outside_the_grid_are_named(fresh):
+    from soil_mpm.config import load_soil_config
+    from soil_mpm.solver import MPMSolver
+    from tests.soil.conftest import small_drift
+    cfg = load_soil_config(overrides={"resolution": {"dx": 0.2}, "domain": {"x_min": 0.4},
+                                      "sleep": {"zone_margin": 0.1}})
+    with pytest.raises(ValueError, match="zone_margin"):
+        MPMSolver(n_envs=1, max_particles=10, cfg=cfg, drift=small_drift())
+    s = fresh
+    s.set_tool_geometry(make_plate([0, 0, 0], [0.3, 0.3, 0.05]))
+    with pytest.raises(ValueError, match="outside the soil grid"):
+        s.set_tool_state([40.0, 0.0, 0.5], [0, 0, 0, 1], env=0)
