@@ -168,6 +168,8 @@ class OptionsTrainer(Run):
             c["sim_error_steps_discarded"] = c.get("sim_error_steps_discarded", 0) + len(staged.rows)
             self.pile_loadings = 0  # the env dropped its pile: the next loading starts a fresh one
         else:
+            if cfg.train_ma and staged.rows and ma.ready():
+                self.log(q_against_returns(ma, staged.rows), c["steps"])
             staged.commit()
         if self.mpa is not None and cfg.train_mpa and not rec["sim_error"]:
             nxt_p = self.mpa.encode(env.unwrapped.position_observation())
@@ -362,6 +364,23 @@ class OptionsTrainer(Run):
             if self.writer is not None:
                 self.writer.close()
         return dict(c)
+
+
+def q_against_returns(agent, rows) -> dict:
+    """The critics' Q(s_t, a_t) along one finished loading against its discounted Monte-Carlo returns
+    G_t = sum_k gamma^k r_(t+k) (no bootstrap at the loading's end: a truncated loading's G is short by the
+    value of its last state). Q far above G is the critic's overestimation the actor would follow."""
+    gamma = agent.sac.gamma * 1.0
+    r = np.array([row[1][2] for row in rows], np.float64) * agent.sac.reward_scale
+    g = np.zeros_like(r)
+    acc = 0.0
+    for t in range(len(r) - 1, -1, -1):
+        acc = r[t] + gamma * acc
+        g[t] = acc
+    q = agent.q_values([row[1][0] for row in rows], np.stack([row[1][1] for row in rows]))
+    return {"diag/q_start": float(q[0]), "diag/mc_return_start": float(g[0]),
+            "diag/q_mean": float(q.mean()), "diag/mc_return_mean": float(g.mean()),
+            "diag/q_minus_mc_mean": float((q - g).mean())}
 
 
 class Staged:

@@ -91,6 +91,22 @@ class SAC:
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=self.sac.actor_lr if lr is None else float(lr))
 
     @torch.no_grad()
+    def q_values(self, codes_list: list[dict], actions: np.ndarray, chunk: int = 256) -> np.ndarray:
+        """min_i Q_i(s, a) for a list of observations' codes and their actions (a diagnostic: against the
+        Monte-Carlo returns of a finished loading, hrl.options)."""
+        out = []
+        for i in range(0, len(codes_list), chunk):
+            part = codes_list[i:i + chunk]
+            batch = {k: np.stack([c[k] for c in part]) for k in part[0]}
+            obs = self._inputs(batch)
+            a = torch.as_tensor(np.asarray(actions[i:i + chunk], np.float32), device=self.device)
+            self.critics.eval()
+            q = torch.cat([c(obs, a) for c in self.critics], dim=1).min(dim=1)[0]
+            self.critics.train()
+            out.append(q.cpu().numpy())
+        return np.concatenate(out) if out else np.zeros(0, np.float32)
+
+    @torch.no_grad()
     def sigma(self, codes: dict) -> np.ndarray:
         """The policy's sigma (before the tanh) at one observation (a diagnostic)."""
         _, log_std = self.actor(self._inputs(batch1(codes)))

@@ -138,7 +138,7 @@ def _bc_sigma(sigma_min):
         if te or tr:
             obs, _ = env.reset(options={"target_y": 0.0})
             alc.reset(0.0)
-    for _ in range(400):  # behaviour cloning of mean and sampled action: it drives sigma down
+    for _ in range(200):  # behaviour cloning of mean and sampled action: it drives sigma down
         agent.pretrain_update()
     for _ in range(50):   # and online updates
         agent.buffer.add(codes[0], np.zeros(4, np.float32), 0.0, codes[1], False)
