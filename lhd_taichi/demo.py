@@ -7,11 +7,15 @@ position rule; `--ma SPEC --positions SPEC` (the `lhd eval` controller specs, e.
 `--positions edge`, `--ma sac:models/B --positions random`) pick any other pair. It performs a
 sequence of consecutive loadings from one convex pile at the evaluation density (2900 kg/m^3). A tqdm bar shows the progress; per loading it
 prints mass [t], duration [s], productivity [t/s], energy [MJ], position error [m] and failure.
-Written to `--out` (default out/demo): `frames/frame_NNNNN.png` (Open3D offscreen point-cloud
-rendering of the soil particles, the drift and the loader; matplotlib if Open3D's renderer
-cannot start, and `summary.json` says which), `loading.mp4`, `depth/ma_NNNNN.png` (on-board
-depth camera), `depth/mpa_loading_K.png` (the fixed drift camera before each loading) and
-`summary.json` (per-loading records).
+Written to `--out` (default out/demo): `frames/frame_NNNNN.png` (Open3D offscreen rendering,
+lhd_taichi/render.py: the shaded drift, the loader, the particles coloured by `--field`, the bucket's
+contents, a camera following the bucket (`--camera fixed` for a fixed one), an overlay with time,
+bucket mass, fill and the four actions, the MA's and MPA's depth images beside it; matplotlib if
+Open3D's renderer cannot start, and `summary.json` says which), `demo.mp4` (H.264, with the ffmpeg
+imageio-ffmpeg ships), `depth/ma_NNNNN.png` (on-board depth camera), `depth/mpa_loading_K.png`
+(the fixed drift camera before each loading) and `summary.json` (per-loading records).
+`--record [DIR]` also writes one recording per loading (DIR/loading_NNNN.npz, default
+OUT/recordings; lhd_taichi/recording.py) for `lhd view`.
 
 The first run builds and settles the default pile (cached in .cache/piles/, minutes on 2 cores).
 """
@@ -37,18 +41,33 @@ def main(argv: list[str]) -> int | None:
     p.add_argument("--size", default="800x450", help="frame size WxH")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--renderer", default="auto", choices=["auto", "open3d", "matplotlib"])
+    p.add_argument("--max-duration", type=float, default=None, help="cut each loading after this many seconds "
+                   "(default: the config's max_duration, 48 s)")
+    p.add_argument("--field", default="height", help="particle colour field: height | speed | pressure | plastic | state")
+    p.add_argument("--camera", default="follow", help="follow (the bucket) | fixed")
+    p.add_argument("--record", nargs="?", const="", default=None, metavar="DIR",
+                   help="write a recording per loading (default DIR: OUT/recordings); view with `lhd view FILE`")
+    p.add_argument("--record-subsample", type=int, default=1, metavar="K",
+                   help="keep every K-th particle in the recordings (and all in the bucket)")
     a = p.parse_args(argv)
-    if a.loadings < 1 or a.frame_every < 1:
-        p.error("--loadings and --frame-every must be >= 1")
+    if a.loadings < 1 or a.frame_every < 1 or a.record_subsample < 1:
+        p.error("--loadings, --frame-every and --record-subsample must be >= 1")
+    from .recording import FIELDS
+    from .render import CAMERAS
+    if a.field not in FIELDS:
+        p.error(f"unknown --field '{a.field}' (known: {', '.join(FIELDS)})")
+    if a.camera not in CAMERAS:
+        p.error(f"unknown --camera '{a.camera}' (known: {', '.join(CAMERAS)})")
     import imageio.v2 as imageio
     import numpy as np
     from tqdm import tqdm
 
-    from lhd_common.config import CONFIG_DIR
+    from lhd_common.config import CONFIG_DIR, ConfigError
 
     from .config import load_env_config
     from .envs import MuckingEnv
-    from .render import FrameRenderer, depth_png, write_mp4
+    from .recording import LoadingRecorder
+    from .render import FrameRenderer, depth_png, mp4_frame_count, write_mp4
 
     out = Path(a.out)
     (out / "frames").mkdir(parents=True, exist_ok=True)
@@ -60,7 +79,14 @@ def main(argv: list[str]) -> int | None:
     pos_spec = a.positions or (f"mpa:{model_a}" if shipped_a and not a.ma else f"edge:{alc_name}")
     if ma_spec == "alc":
         ma_spec = f"alc:{alc_name}"
-    cfg = load_env_config(a.config, {"pile": {"loadings_per_pile": max(a.loadings, 1)}})
+    over = {"pile": {"loadings_per_pile": max(a.loadings, 1)}}
+    if a.max_duration is not None:
+        over["max_duration"] = a.max_duration
+    try:
+        cfg = load_env_config(a.config, over)
+    except ConfigError as e:
+        print(f"lhd demo: {e}", file=sys.stderr)
+        return 2
     name = ("controller A (models/A: MPA + MA)" if (ma_spec, pos_spec) == (f"sac:{model_a}", f"mpa:{model_a}")
             else f"loading {ma_spec}, positions {pos_spec}")
     print(f"lhd demo: {name}, {a.loadings} loadings from a convex pile, density "
@@ -81,6 +107,10 @@ def main(argv: list[str]) -> int | None:
     if hasattr(pos, "seed"):
         pos.seed(a.seed)
     recs, frame, scenes = [], 0, []
+    rec_dir = None if a.record is None else Path(a.record or out / "recordings")
+    recorder = LoadingRecorder(rec_dir or out, every=a.frame_every, subsample=a.record_subsample,
+                               meta={"controller": name, "ma": ma_spec, "positions": pos_spec, "config": a.config},
+                               keep_frames=True)
     bar = tqdm(total=a.loadings * cfg.max_steps, desc="loading", unit="step", file=sys.stderr)
     hdr = f"{'#':>2} {'mass [t]':>9} {'duration [s]':>12} {'prod. [t/s]':>11} {'energy [MJ]':>11} {'pos. err [m]':>12} failure"
     tqdm.write(hdr, file=sys.stdout)
@@ -93,16 +123,17 @@ def main(argv: list[str]) -> int | None:
             ctl.bind(env)
         ctl.reset(y)
         depth_png(env.position_observation(), out / "depth" / f"mpa_loading_{k + 1}.png", scale=6)
-        step = 0
+        recorder.begin(env, k + 1, target_y=y)
+        step, info = 0, {}
         while True:
+            act = np.asarray(ctl.act(obs), np.float32)
             if step % a.frame_every == 0:
-                # the scene is kept and rendered after the simulation (rendering in between the
+                # the frames are kept and rendered after the simulation (rendering in between the
                 # soil steps was measured 10-50x slower: the renderer's and Taichi's threads fight)
-                scenes.append((env.world.particles(env.index).astype(np.float32), env.world.vehicle_boxes(env.index),
-                               f"loading {k + 1} t = {step * cfg.control_dt:.1f} s"))
                 depth_png(obs["depth"], out / "depth" / f"ma_{frame:05d}.png", scale=6)
                 frame += 1
-            obs, r, te, tr, info = env.step(np.asarray(ctl.act(obs), np.float32))
+            recorder.step(env, act, obs, info)
+            obs, r, te, tr, info = env.step(act)
             step += 1
             bar.update(1)
             if te or tr:
@@ -113,18 +144,28 @@ def main(argv: list[str]) -> int | None:
         rec["target_y"] = y
         rec["productivity"] = rec["mass"] / max(rec["duration"], 1e-9)
         recs.append(rec)
+        mpa = recorder.rec.mpa_depth
+        if rec_dir is not None:
+            rec["recording"] = str(recorder.end(rec))
+        title = f"loading {k + 1}: {name}"
+        scenes += [(fr, title, mpa) for fr in recorder.frames]
         tqdm.write(f"{k + 1:>2} {rec['mass'] / 1e3:>9.2f} {rec['duration']:>12.2f} {rec['productivity'] / 1e3:>11.3f} "
                    f"{rec['energy'] / 1e6:>11.3f} {rec['position_error']:>12.3f} {'yes' if rec['failure'] else 'no'}",
                    file=sys.stdout)
     bar.close()
-    renderer = FrameRenderer(env.world.drift, w, h, backend=a.renderer)
+    renderer = FrameRenderer(env.world.drift, w, h, backend=a.renderer, field=a.field, camera=a.camera)
     if renderer.backend != "open3d":
         print(f"lhd demo: Open3D offscreen rendering unavailable ({renderer.error}); using matplotlib", flush=True)
-    for f, (pts, boxes, title) in enumerate(tqdm(scenes, desc="rendering", unit="frame", file=sys.stderr)):
-        imageio.imwrite(out / "frames" / f"frame_{f:05d}.png", renderer.render(pts, boxes, title=title))
-    mp4 = write_mp4(out / "frames", "frame_%05d.png", out / "loading.mp4", fps=max(1, round(16 / a.frame_every)))
+    for old in (out / "frames").glob("frame_*.png"):
+        old.unlink()
+    for f, (fr, title, mpa) in enumerate(tqdm(scenes, desc="rendering", unit="frame", file=sys.stderr)):
+        img = renderer.render_frame(fr, title=title, mpa_depth=mpa, capacity=cfg.capacity)
+        imageio.imwrite(out / "frames" / f"frame_{f:05d}.png", img)
+    mp4 = write_mp4(out / "frames", "frame_%05d.png", out / "demo.mp4", fps=max(1, round(16 / a.frame_every)))
     summary = {"controller": name, "ma": ma_spec, "positions": pos_spec, "renderer": renderer.backend, "renderer_error": renderer.error,
-               "frames": frame, "mp4": mp4, "wall_s": round(time.perf_counter() - t0, 1), "loadings": recs}
+               "field": a.field, "camera": a.camera, "frames": frame, "mp4": mp4,
+               "mp4_frames": mp4_frame_count(mp4) if mp4 else 0, "recordings": [str(p) for p in recorder.paths],
+               "wall_s": round(time.perf_counter() - t0, 1), "loadings": recs}
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     ok = [r for r in recs if not r["failure"]]
     print(f"lhd demo: mean mass {np.mean([r['mass'] for r in recs]) / 1e3:.2f} t over {len(recs)} loadings "

@@ -1,0 +1,103 @@
+"""Recordings (lhd_taichi/recording.py) and `lhd view` (lhd_taichi/viewer.py) on a small
+synthetic recording: round trip, clear errors, PLY export, and the headless MP4 path
+(Open3D offscreen, decoded back to count its frames)."""
+import json
+
+import numpy as np
+import pytest
+
+from lhd_taichi.recording import FORMAT, VERSION, Recording, RecordingError, check_field, mobilised_strength, subsampled
+
+
+def _frame(k, n=600, rng=None):
+    rng = rng or np.random.default_rng(k)
+    x = np.column_stack([rng.uniform(24, 30, n), rng.uniform(-4, 4, n), rng.uniform(0, 2, n)]).astype(np.float32)
+    inb = np.zeros(n, bool)
+    inb[:20] = True
+    x[:20] = [15.0 + 0.1 * k, 0.0, 1.0]
+    R = np.eye(3, dtype=np.float32)
+    return {"px": x, "speed": rng.uniform(0, 1, n).astype(np.float16), "pressure": rng.uniform(0, 5e4, n).astype(np.float32),
+            "plastic": rng.uniform(0, 1, n).astype(np.float16), "state": rng.integers(0, 3, n).astype(np.uint8),
+            "in_bucket": inb, "box_c": np.array([[12.0, 0, 1], [15.0, 0, 1], [11.0, -1.2, 0.8]], np.float32),
+            "box_R": np.stack([R, R, R]), "box_he": np.array([[1.5, 1.0, 0.5], [0.5, 1.7, 0.6], [0.8, 0.3, 0.8]], np.float32),
+            "box_kind": ["front_frame", "bucket", "wheel"], "link_names": ["rear_frame", "bucket"],
+            "link_pos": np.zeros((2, 3), np.float32), "link_quat": np.tile(np.float32([0, 0, 0, 1]), (2, 1)),
+            "bucket_pos": np.float32([15.0 + 0.1 * k, 0.0, 1.0]), "bucket_quat": np.float32([0, 0, 0, 1]),
+            "t": 0.5 * k, "mass": 1000.0 * k, "fill": 1000.0 * k / 17500.0,
+            "actions": np.float32([0.5, -0.1, 0.2, -0.3]), "terms": {"reward": 0.1 * k, "r_l": 0.2},
+            "ma_depth": np.full((1, 36, 64), 40 * k, np.uint8)}
+
+
+@pytest.fixture()
+def rec_path(tmp_path):
+    rec = Recording(meta={"loading_index": 1, "control_dt": 1 / 16, "record_every": 8, "capacity": 17500.0,
+                          "controller": "test"}, mpa_depth=np.full((1, 44, 84), 90, np.uint8))
+    for k in range(3):
+        rec.add(subsampled(_frame(k), 2))
+    return rec.save(tmp_path / "loading_0001.npz")
+
+
+def test_round_trip_keeps_frames_fields_and_meta(rec_path):
+    r = Recording.load(rec_path)
+    assert len(r) == 3 and r.meta["controller"] == "test"
+    f0 = _frame(1)
+    # subsample 2 keeps every 2nd particle and all 20 in the bucket
+    assert len(r.frames[1]["px"]) == len(np.unique(np.r_[np.arange(0, 600, 2), np.arange(20)]))
+    assert r.frames[1]["in_bucket"].sum() == 20
+    np.testing.assert_allclose(r.frames[1]["px"][:20], f0["px"][:20])
+    assert r.frames[2]["mass"] == pytest.approx(2000.0) and r.frames[2]["terms"]["reward"] == pytest.approx(0.2)
+    assert r.frames[0]["ma_depth"].shape == (1, 36, 64) and r.mpa_depth.shape == (1, 44, 84)
+    assert r.frames[0]["box_kind"] == ["front_frame", "bucket", "wheel"]
+
+
+def test_other_version_and_foreign_files_are_refused_naming_them(rec_path, tmp_path):
+    z = dict(np.load(rec_path))
+    z["version"] = np.array(VERSION + 1)
+    bad = tmp_path / "v2.npz"
+    np.savez(bad, **z)
+    with pytest.raises(RecordingError, match=f"version {VERSION + 1}"):
+        Recording.load(bad)
+    other = tmp_path / "other.npz"
+    np.savez(other, x=np.zeros(3))
+    with pytest.raises(RecordingError, match=FORMAT):
+        Recording.load(other)
+    with pytest.raises(RecordingError, match="no such recording"):
+        Recording.load(tmp_path / "missing.npz")
+
+
+def test_unknown_field_is_refused_naming_it(rec_path, capsys):
+    with pytest.raises(RecordingError, match="'temperature'"):
+        check_field("temperature")
+    from lhd_taichi.viewer import main
+    assert main([str(rec_path), "--field", "temperature", "--offscreen"]) == 2
+    assert "temperature" in capsys.readouterr().err
+
+
+def test_mobilised_strength_is_zero_isotropic_and_one_on_the_yield_surface():
+    phi, c = 30.0, 0.0
+    iso = -1e4 * np.eye(3)[None]
+    s3, s1 = -3e4, -1e4   # compression negative: (s1 - s3) = -(s1 + s3) sin(30) -> on the surface
+    yld = np.diag([s1, 0.5 * (s1 + s3), s3])[None]
+    v = mobilised_strength(np.concatenate([iso, yld]), phi, c)
+    assert v[0] == pytest.approx(0.0, abs=1e-9) and v[1] == pytest.approx(1.0, rel=1e-6)
+
+
+def test_ply_export_of_a_frame(rec_path, tmp_path):
+    from lhd_taichi.viewer import main
+    out = tmp_path / "f1.ply"
+    assert main([str(rec_path), "--ply", "1", "--ply-out", str(out), "--field", "pressure"]) == 0
+    import open3d as o3d
+    pc = o3d.io.read_point_cloud(str(out))
+    assert len(pc.points) == len(Recording.load(rec_path).frames[1]["px"]) and pc.has_colors()
+    assert main([str(rec_path), "--ply", "7"]) == 2  # out of range, named
+
+
+def test_view_renders_recording_to_mp4_headless(rec_path, tmp_path, monkeypatch, capsys):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    from lhd_taichi.render import mp4_frame_count
+    from lhd_taichi.viewer import main
+    out = tmp_path / "rec.mp4"
+    assert main([str(rec_path), "--out", str(out), "--size", "192x108", "--camera", "fixed", "--no-progress"]) == 0
+    assert "offscreen" in capsys.readouterr().out
+    assert mp4_frame_count(out) == 3
