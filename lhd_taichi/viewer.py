@@ -181,21 +181,28 @@ class InteractiveViewer:
             if self._acc >= self.dt:
                 self._acc = 0.0
                 self.show((self.k + 1) % len(self.rec))
-        if self.quit_after is not None and now - self._t_open >= self.quit_after and self._ticks > 5:
-            if self.screenshot:
-                self._save_screenshot()
-            self.win.close()
-            return False
         return self.playing
 
     def _save_screenshot(self) -> None:
-        def done(img):
-            import imageio.v2 as imageio
-            imageio.imwrite(self.screenshot, np.asarray(img))
-            print(f"lhd view: screenshot {self.screenshot}", flush=True)
-        self.widget.scene.scene.render_to_image(done)
+        import imageio.v2 as imageio
+        fr = self.widget.frame
+        img = self.app.render_to_image(self.widget.scene, max(fr.width, 64), max(fr.height, 64))
+        imageio.imwrite(self.screenshot, np.asarray(img)[..., :3])
+        print(f"lhd view: screenshot {self.screenshot} (the 3D view)", flush=True)
+
+    def _quit(self) -> None:
+        if self.screenshot:
+            self._save_screenshot()
+        self.app.quit()
 
     def run(self) -> None:
+        if self.quit_after is not None:  # a timer thread hands the quit to the GUI thread
+            import threading
+
+            def later():
+                self.app.post_to_main_thread(self.win, self._quit)
+            threading.Timer(self.quit_after, later).start()
+            self.quit_after = None
         self.app.run()
 
 
