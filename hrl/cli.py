@@ -67,7 +67,14 @@ def eval_main(argv: list[str]) -> int:
     p.add_argument("--env", help="environment id or module:factory")
     p.add_argument("--seed", type=int)
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--record", nargs="?", const="", default=None, metavar="DIR",
+                   help="write a recording per loading (default DIR: OUT/recordings); view with `lhd view FILE`")
+    p.add_argument("--record-every", type=int, default=8, metavar="N", help="a recorded frame every N control steps")
+    p.add_argument("--record-subsample", type=int, default=1, metavar="K",
+                   help="keep every K-th particle in the recordings (and all in the bucket)")
     a = p.parse_args(argv)
+    if a.record_every < 1 or a.record_subsample < 1:
+        p.error("--record-every and --record-subsample must be >= 1")
     from hrl.config import load_eval_config
     from lhd_common.config import config_path
     ov: dict = {}
@@ -95,8 +102,15 @@ def eval_main(argv: list[str]) -> int:
         print(f"lhd eval: {e}", file=sys.stderr)
         return 2
     from hrl.evaluate import evaluate
+    recorder = None
+    if a.record is not None:
+        from pathlib import Path
+
+        from lhd_taichi.recording import LoadingRecorder
+        recorder = LoadingRecorder(Path(a.record or Path(cfg.out_dir) / "recordings"), every=a.record_every,
+                                   subsample=a.record_subsample, meta={"controller": f"{cfg.positions} + {cfg.ma}"})
     try:
-        m = evaluate(cfg)
+        m = evaluate(cfg, recorder)
     except (ValueError, TypeError, KeyError, FileNotFoundError) as e:
         print(f"lhd eval: {e}", file=sys.stderr)
         return 2

@@ -59,7 +59,7 @@ def _rewrite(path: Path, recs: list[dict]) -> None:
     os.replace(tmp, path)
 
 
-def run_protocol(cfg: EvalConfig) -> list[dict]:
+def run_protocol(cfg: EvalConfig, recorder=None) -> list[dict]:
     out = Path(cfg.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     meta_path, rec_path = out / "eval_meta.json", out / "loadings.jsonl"
@@ -107,12 +107,19 @@ def run_protocol(cfg: EvalConfig) -> list[dict]:
                 if hasattr(ma, "bind"):
                     ma.bind(env)
                 ma.reset(y)
-                done, steps = False, 0
+                if recorder is not None:  # lhd_taichi.recording.LoadingRecorder (`lhd eval --record`)
+                    recorder.begin(env, i, pile=pile, target_y=y, ma=cfg.ma, positions=cfg.positions)
+                done, steps, info = False, 0, {}
                 while not done:
-                    obs, _, term, trunc, info = env.step(np.asarray(ma.act(obs), np.float32))
+                    act = np.asarray(ma.act(obs), np.float32)
+                    if recorder is not None:
+                        recorder.step(env, act, obs, info)
+                    obs, _, term, trunc, info = env.step(act)
                     done, steps = bool(term or trunc), steps + 1
                 rec = loading_record(info, term, trunc)
                 rec.update(index=i, sequence=seq, position_in_sequence=k + 1, pile=pile, target_y=y, steps=steps)
+                if recorder is not None:
+                    rec["recording"] = str(recorder.end(rec))
                 f.write(json.dumps(rec) + "\n")
                 f.flush()
                 os.fsync(f.fileno())
@@ -226,8 +233,8 @@ def write_figures(recs: list[dict], out: Path, piles: list[str], loadings_per_pi
     return paths
 
 
-def evaluate(cfg: EvalConfig) -> dict:
-    recs = run_protocol(cfg)
+def evaluate(cfg: EvalConfig, recorder=None) -> dict:
+    recs = run_protocol(cfg, recorder)
     out = Path(cfg.out_dir)
     title = f"{cfg.positions} + {cfg.ma}"
     m = metrics(recs)

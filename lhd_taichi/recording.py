@@ -283,6 +283,8 @@ class LoadingRecorder:
 
     def begin(self, env, index: int, **meta) -> None:
         u = getattr(env, "unwrapped", env)
+        if not all(hasattr(u, k) for k in ("world", "index", "cfg", "position_observation")):
+            raise ValueError(f"recording needs an lhd Mucking environment (lhd/Mucking-v0), got {type(u).__name__}")
         cfg = u.cfg
         m = {**self.meta, **meta, "loading_index": int(index), "control_dt": float(cfg.control_dt),
              "capacity": float(cfg.capacity), "record_every": self.every, "subsample": self.subsample,

@@ -101,3 +101,11 @@ def test_view_renders_recording_to_mp4_headless(rec_path, tmp_path, monkeypatch,
     assert main([str(rec_path), "--out", str(out), "--size", "192x108", "--camera", "fixed", "--no-progress"]) == 0
     assert "offscreen" in capsys.readouterr().out
     assert mp4_frame_count(out) == 3
+
+
+def test_eval_record_on_a_non_lhd_env_is_refused_naming_it(tmp_path, capsys):
+    from hrl.cli import eval_main
+    rc = eval_main(["--env", "hrl.testing:make_toy_env", "--ma", "py:hrl.testing:make_toy_alc", "--positions", "random",
+                    "--loadings", "2", "--out", str(tmp_path / "ev"), "--no-progress", "--record"])
+    assert rc == 2
+    assert "recording needs an lhd Mucking environment" in capsys.readouterr().err
