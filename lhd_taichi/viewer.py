@@ -84,7 +84,7 @@ class InteractiveViewer:
     """The Open3D GUI window (needs a display)."""
 
     def __init__(self, rec: Recording, path: Path, field: str = "height", follow: bool = True,
-                 screenshot: str | None = None, quit_after: float | None = None):
+                 screenshot: str | None = None, quit_after: float | None = None, window_size=(1280, 760)):
         import open3d as o3d
 
         from .render import FIXED_VIEW, drift_mesh, follow_view, materials, update_scene
@@ -94,7 +94,7 @@ class InteractiveViewer:
         self.gui = gui
         self.app = gui.Application.instance
         self.app.initialize()
-        self.win = self.app.create_window(f"lhd view - {path.name}", 1280, 760)
+        self.win = self.app.create_window(f"lhd view - {path.name}", *window_size)
         em = self.win.theme.font_size
         self.widget = gui.SceneWidget()
         self.widget.scene = R.Open3DScene(self.win.renderer)
@@ -183,17 +183,18 @@ class InteractiveViewer:
                 self.show((self.k + 1) % len(self.rec))
         return self.playing
 
-    def _save_screenshot(self) -> None:
-        import imageio.v2 as imageio
-        fr = self.widget.frame
-        img = self.app.render_to_image(self.widget.scene, max(fr.width, 64), max(fr.height, 64))
-        imageio.imwrite(self.screenshot, np.asarray(img)[..., :3])
-        print(f"lhd view: screenshot {self.screenshot} (the 3D view)", flush=True)
-
     def _quit(self) -> None:
-        if self.screenshot:
-            self._save_screenshot()
-        self.app.quit()
+        if not self.screenshot:
+            self.app.quit()
+            return
+
+        def on_image(img):  # called by the renderer with the next frame of the 3D view
+            import imageio.v2 as imageio
+            imageio.imwrite(self.screenshot, np.asarray(img)[..., :3])
+            print(f"lhd view: screenshot {self.screenshot} (the 3D view)", flush=True)
+            self.app.quit()
+        self.widget.scene.scene.render_to_image(on_image)
+        self.win.post_redraw()
 
     def run(self) -> None:
         if self.quit_after is not None:  # a timer thread hands the quit to the GUI thread
@@ -232,6 +233,7 @@ def main(argv: list[str]) -> int:
     p.add_argument("--info", action="store_true", help="print what the recording holds and exit")
     p.add_argument("--screenshot", help="(window) save a screenshot PNG before --quit-after closes it")
     p.add_argument("--quit-after", type=float, help="(window) close after this many seconds")
+    p.add_argument("--window", default="1280x760", help="(window) size WxH")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
     path = Path(a.file)
@@ -250,8 +252,9 @@ def main(argv: list[str]) -> int:
             print(f"lhd view: frame {a.ply} -> {out}")
             return 0
         if has_display() and not a.offscreen:
+            ww, wh = (int(v) for v in a.window.lower().split("x"))
             InteractiveViewer(rec, path, a.field, follow=a.camera == "follow", screenshot=a.screenshot,
-                              quit_after=a.quit_after).run()
+                              quit_after=a.quit_after, window_size=(ww, wh)).run()
             return 0
         out = Path(a.out or path.with_suffix(".mp4"))
         mp4, n = render_mp4(rec, out, a.field, a.camera, (w, h), a.fps, a.renderer, progress=not a.no_progress)
