@@ -2,7 +2,7 @@
 preset: train
 material:
   model: mohr_coulomb        # or drucker_prager (cone fitted to MC, compression meridian)
-  youngs_modulus: 1.0e6      # Pa  [modelling shortcut: soft bulk muck, chosen for the substep; see docs]
+  youngs_modulus: 3.0e6      # Pa  [modelling shortcut: soft bulk muck; softer fails the hydrostatic check, see docs]
   poisson_ratio: 0.3
   friction_angle_deg: 50.0   # [paper]
   cohesion: 6000.0           # Pa [paper]

@@ -28,8 +28,11 @@ Solver (create ONE per process: each instance compiles its kernels)
         mean reaction of the soil ON the tool over the step, world frame, torque about the
         tool frame origin; CFL substeps; the tool pose advances with its velocities.
         Raises SoilSimulationError (.env, .kind "nan"|"escape") naming the environment.
-    s.stable_dt() -> float;  s.time;  s.removed_mass (E,)
-    Queries: s.export(env) -> dict(x, v, stress, C, J, state, mass); s.total_mass(env);
+    s.stable_dt() -> float;  s.time;  s.clock_lead (soil clock - s.time, |.| <= dt/2);  s.removed_mass (E,)
+    s.max_grid_speed() -> (E,) m/s of the last step;  s.error_counts() -> (nan (E,), escaped (E,))
+    s.reset_history(env): forget env's grid-speed record and the zone-check phase (pile reload)
+    Queries: s.export(env) -> dict(x, v, stress, C, J, state, mass); s.positions(env) -> (n,3);
+        s.total_mass(env); s.grid_mass(env) (active P2G + terrain grid, kg);
         s.kinetic_energy(env); s.particle_count(env=None); s.active_count(env=None);
         s.mass_in_hull(env, hull_points_world); s.heightmap(env, x_range, y_range, res)
         -> (h, xc, yc); s.pile_edge(env, threshold=0.3) -> (yc, x_edge);
@@ -38,7 +41,9 @@ Solver (create ONE per process: each instance compiles its kernels)
         emptied this way before its material leaves the domain: escaping is an error);
         s.lattice_points(lo, hi, rng=None, jitter=0.0) -> (n,3) on the particle lattice;
         s.set_sleeping(enabled); s.reset()
-    Sleeping: s.wake_all(env=None); s.sleep_all(env=None)
+    Active zone (soil_mpm/zone.py): particles at rest outside the tool's zone merge into the
+        static terrain ("sleep"); s.wake_all(env=None) activates the terrain, s.sleep_all(env=None)
+        merges every active particle (a settled pile)
 
 Piles (soil_mpm.piles)
     SHAPES = ("convex", "concave", "left_skewed", "right_skewed")

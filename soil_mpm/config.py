@@ -24,7 +24,7 @@ class MaterialConfig:
     at 3 MPa the confined self-weight strain at the bottom of a 3 m pile is rho*g*h/M ~ 2 %.
     """
     model: str = "mohr_coulomb"          # "mohr_coulomb" (principal-stress return) | "drucker_prager"
-    youngs_modulus: float = 1.0e6        # Pa [modelling shortcut: soft, see docstring]
+    youngs_modulus: float = 3.0e6        # Pa [modelling shortcut: soft, see docstring]
     poisson_ratio: float = 0.3           # - (K0 = nu/(1-nu) = 0.43 at rest)
     friction_angle_deg: float = 50.0     # deg [paper]
     cohesion: float = 6.0e3              # Pa [paper]
@@ -133,7 +133,7 @@ class SleepConfig:
     t_sleep: float = 0.25                # s: ... for this long merges into the terrain
     v_wake: float = 0.05                 # m/s: terrain wakes when a grid node next to it moves faster
     a_wake: float = 2.0                  # m/s^2: ... or when a static node's unbalanced acceleration exceeds this
-    check_every: int = 4                 # substeps between merge/activation passes
+    check_every: int = 8                 # substeps between merge/activation passes (31 ms at dt 3.9 ms)
 
     def __post_init__(self) -> None:
         check_finite(self)

@@ -9,6 +9,8 @@ import taichi as ti
 from .linalg3 import eigvals, eigvecs, sort3, sym_eig
 
 MODEL_MC, MODEL_DP = 0, 1
+#: relative principal-stress gap below which the eigenvectors are polished (see update_stress)
+POLISH_GAP = 1e-2
 
 
 @ti.func
@@ -122,12 +124,19 @@ def update_stress(sg, nC, dt, lam, G, model, sinphi, sinpsi, coh, tc):
                 # apex return: isotropic result, no eigenvectors needed
                 sg = ti.min(r0[0], tc if tc >= 0 else r0[0]) * I3
             else:
-                # closed-form eigenvectors, polished by one Jacobi sweep on Q^T sigma Q
-                Q0 = eigvecs(sg, ev)
-                wv, V = sym_eig(Q0.transpose() @ sg @ Q0, 1)
-                Q = Q0 @ V
-                wv, Q = sort3(wv, Q)
-                wv = mc_return(wv, lam, G, sinphi, sinpsi, coh)
+                # closed-form eigenvectors; where two principal stresses are close (their
+                # directions then carry an f32 error of order eps |sigma| / gap) they are
+                # polished by one Jacobi sweep on Q^T sigma Q and the return redone on the
+                # polished values. Elsewhere the closed form is used as it is (half the cost
+                # of a yielding particle's update).
+                Q = eigvecs(sg, ev)
+                wv = r0
+                gap = ti.min(ev[0] - ev[1], ev[1] - ev[2])
+                if gap <= POLISH_GAP * (ti.abs(ev[0]) + ti.abs(ev[2]) + coh):
+                    wp, V = sym_eig(Q.transpose() @ sg @ Q, 1)
+                    Q = Q @ V
+                    wp, Q = sort3(wp, Q)
+                    wv = mc_return(wp, lam, G, sinphi, sinpsi, coh)
                 if tc >= 0:
                     wv = ti.min(wv, tc)
                 sg = Q @ diag3(wv) @ Q.transpose()

@@ -179,13 +179,19 @@ def load_pile(solver, env: int, path, density: float | None = None) -> dict:
 SOURCE_DIR = Path(__file__).resolve().parent
 
 
+#: soil_mpm modules that cannot shape a settled pile (commands, benchmarks, validation
+#: scenarios, docs): editing them keeps the cached piles; every other module, new ones included,
+#: is hashed
+NOT_PILE_SOURCES = frozenset({"__init__.py", "bench.py", "demo.py", "cli.py", "scenarios.py", "earthmoving.py"})
+
+
 def solver_source_hash() -> str:
-    """sha1 (16 hex) of every .py file under soil_mpm/ (relative path and bytes): any change
-    to the soil code, physics or not, gives new pile-cache keys (settling anew is cheap next
-    to loading a pile settled by other code)."""
+    """sha1 (16 hex) of every .py file under soil_mpm/ that can shape a settled pile (relative
+    path and bytes; all but NOT_PILE_SOURCES): any change to the solver's code gives new
+    pile-cache keys (settling anew is cheap next to loading a pile settled by other code)."""
     h = hashlib.sha1()
     for p in sorted(SOURCE_DIR.rglob("*.py")):
-        if "__pycache__" in p.parts:
+        if "__pycache__" in p.parts or p.name in NOT_PILE_SOURCES:
             continue
         h.update(p.relative_to(SOURCE_DIR).as_posix().encode())
         h.update(b"\0")

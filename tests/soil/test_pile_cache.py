@@ -15,7 +15,7 @@ from soil_mpm.config import load_soil_config
 # settings that do not shape a pile: left out of the key on purpose (pile_cache_key's docstring)
 NOT_IN_KEY = {("domain", "max_particles")}
 OTHER_STRING = {("material", "model"): "drucker_prager", ("resolution", "lattice"): "checkerboard",
-                ("pile", "shape"): "concave"}
+                ("pile", "shape"): "concave", ("resolution", "substep_schedule"): "uniform"}
 
 
 def _changed(section, key, v):

@@ -110,6 +110,7 @@ def test_bucket_pushed_into_bed_meets_resistance_and_wakes_soil(fresh, block):
     b = make_bucket(width=1.2, depth=0.8, height=0.6, thickness=0.05)
     s.set_tool_geometry(b)
     s.set_tool_state([1.2, 0.0, 0.06], [0, 0, 0, 1], [1.6, 0, 0], env=0)
+    lead0 = s.clock_lead
     fx = []
     for _ in range(40):
         fx.append(s.step(0.02).force[0, 0])
@@ -118,7 +119,7 @@ def test_bucket_pushed_into_bed_meets_resistance_and_wakes_soil(fresh, block):
     pos, q = s.tool_pose(0)
     # the tool advanced with the soil's clock (within half a substep of the 0.8 s stepped)
     assert abs(s.clock_lead) <= 0.5 * s.stable_dt() + 1e-9
-    assert pos[0] == pytest.approx(1.2 + 1.6 * (0.8 + s.clock_lead), abs=1e-4)
+    assert pos[0] == pytest.approx(1.2 + 1.6 * (0.8 + s.clock_lead - lead0), abs=1e-4)
     m_in = s.mass_in_hull(0, hull_world(b, pos, q))
     assert m_in > 50.0
     assert s.total_mass(0) == len(x) * s.particle_mass(0)
@@ -356,3 +357,43 @@ def test_tension_cutoff_caps_the_tension_of_a_stretched_block(fresh, block, mode
     print(f"max principal stress, no cut-off: {top[:, 0].round(0)} Pa; cut-off {tc:.0f} Pa: {top[:, 1].round(0)} Pa")
     assert top[:, 0].max() > 10 * tc, "the stretched block never reached tension: the case shows nothing"
     assert top[:, 1].max() <= tc * 1.01 + 1.0, "principal stress above the tension cut-off"
+
+
+def test_stress_update_returns_onto_the_surface_coaxially(solver):
+    """The whole return of `update_stress` (eigenvectors, return, reconstruction), with dt = 0:
+    yielding trial stresses end on the Mohr–Coulomb surface (f ~ 0) and keep their principal
+    directions (the result commutes with the trial), for well separated principal stresses
+    (closed-form eigenvectors) and for nearly repeated ones (Jacobi polish)."""
+    import taichi as ti
+    from soil_mpm.constitutive import MODEL_MC, update_stress
+    N = 3000
+    rng = np.random.default_rng(11)
+    R = np.linalg.qr(rng.normal(size=(N, 3, 3)))[0]
+    lo, hi = -rng.uniform(0.0, 5e3, N), -rng.uniform(3e4, 1e5, N)
+    ev = np.stack([lo, lo + rng.uniform(0, 1, N) * (hi - lo), hi], axis=1)  # s0 >= s1 >= s2
+    near = np.arange(N) % 3 != 2  # two thirds with two principal stresses 1e-4 apart
+    ev[np.arange(N) % 3 == 0, 1] = ev[np.arange(N) % 3 == 0, 0] - 1e-4 * np.abs(ev[np.arange(N) % 3 == 0, 2])
+    ev[np.arange(N) % 3 == 1, 1] = ev[np.arange(N) % 3 == 1, 2] + 1e-4 * np.abs(ev[np.arange(N) % 3 == 1, 2])
+    M = np.einsum("nij,nj,nkj->nik", R, ev, R)
+    A = ti.Matrix.field(3, 3, ti.f32, shape=N)
+    out = ti.Matrix.field(3, 3, ti.f32, shape=N)
+    A.from_numpy(M.astype(np.float32))
+    lam, G, phi, c = 1.7e6, 1.15e6, math.radians(50.0), 6e3
+
+    @ti.kernel
+    def run():
+        for i in range(N):
+            out[i] = update_stress(A[i], ti.Matrix.zero(ti.f32, 3, 3), 0.0, lam, G, MODEL_MC, ti.sin(phi), 0.0, c, -1.0)
+
+    run()
+    o = out.to_numpy().astype(np.float64)
+    k = (1 + math.sin(phi)) / (1 - math.sin(phi))
+    s = np.linalg.eigvalsh(M)[:, ::-1]
+    yielding = k * s[:, 0] - s[:, 2] - 2 * c * math.sqrt(k) > 1e-3 * np.abs(s).max(axis=1)
+    assert yielding.sum() > 500 and (yielding & near).sum() > 100
+    so = np.linalg.eigvalsh(o)[:, ::-1]
+    f = k * so[:, 0] - so[:, 2] - 2 * c * math.sqrt(k)
+    scale = np.abs(s).max(axis=1)
+    assert np.all(np.abs(f[yielding]) < 2e-4 * scale[yielding] + 1.0), "returned stress off the yield surface"
+    comm = np.linalg.norm(o @ M - M @ o, axis=(1, 2)) / (np.linalg.norm(M, axis=(1, 2)) * np.linalg.norm(o, axis=(1, 2)))
+    assert comm[yielding].max() < 1e-4, "the return rotated the principal directions"
