@@ -152,7 +152,7 @@ def _drift_panels(drift, x0: float = 5.0, step: float = 1.0):
     tn = np.cross(V[T[:, 1]] - V[T[:, 0]], V[T[:, 2]] - V[T[:, 0]])
     flip = np.einsum("ij,ij->i", tn, N[T].mean(axis=1)) < 0
     T[flip] = T[flip][:, ::-1]
-    grey = 0.38 + 0.10 * rng.standard_normal(len(V))
+    grey = 0.40 + 0.04 * rng.standard_normal(len(V))
     col = np.clip(np.column_stack([grey * 1.02, grey * 0.97, grey * 0.92]), 0.15, 0.7)
     col[V[:, 2] < 1e-6] *= np.array([0.85, 0.80, 0.72])  # the floor a little browner
     return V, N, T.astype(np.int32), col
@@ -331,8 +331,8 @@ FIXED_VIEW = (55.0, (22.0, 0.0, 1.0), (8.0, -7.5, 7.5))
 def follow_view(target, prev_eye=None):
     """(fov, look-at, eye) of the camera following the bucket at `target` (smoothed with prev_eye)."""
     t = np.asarray(target, float)
-    look = np.array([t[0] + 1.5, 0.5 * t[1], max(t[2] - 0.3, 0.8)])
-    eye = look + np.array([-6.0, -9.0, 6.5])
+    look = np.array([t[0] + 2.5, 0.5 * t[1], max(t[2] - 0.3, 0.8)])
+    eye = look + np.array([-4.5, -12.5, 8.0])
     if prev_eye is not None:
         eye = 0.6 * np.asarray(prev_eye) + 0.4 * eye
     return 50.0, look, eye
