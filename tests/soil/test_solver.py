@@ -333,7 +333,8 @@ def test_drucker_prager_option_runs(fresh, block):
 
 @pytest.mark.parametrize("model", ["mohr_coulomb", "drucker_prager"])
 def test_tension_cutoff_caps_the_tension_of_a_stretched_block(fresh, block, model):
-    """A strongly cohesive block pulled apart (initial velocity v_x = a (x - x_c), 0.5 %/step):
+    """A strongly cohesive block (E = 3 MPa, set here: the stress rate must not depend on the
+    config's default) pulled apart (initial velocity v_x = a (x - x_c), 0.5 %/step):
     without a cut-off (env 0, tension limited only by the apex c / tan(phi) = 87 kPa) its
     principal tension grows well past 1 kPa; with a 1 kPa cut-off (env 1) none exceeds it."""
     s = fresh
@@ -347,7 +348,7 @@ def test_tension_cutoff_caps_the_tension_of_a_stretched_block(fresh, block, mode
     C[:, 0, 0] = a  # the affine (APIC) part of the same velocity field
     tc = 1e3
     for e, cut in ((0, -1.0), (1, tc)):
-        s.set_material(e, model=model, cohesion=50e3, friction_angle_deg=30.0, tension_cutoff=cut)
+        s.set_material(e, model=model, youngs_modulus=3e6, cohesion=50e3, friction_angle_deg=30.0, tension_cutoff=cut)
         s.set_particles(e, x, v, C=C)
     top = []
     for _ in range(3):
