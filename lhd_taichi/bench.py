@@ -68,6 +68,35 @@ def _run_env(env_or_venv, warmup: int, steps: int, batched: bool, seed: int, pro
     return wall, steps * len(envs)
 
 
+def _run_process_env(venv, warmup: int, steps: int, seed: int) -> tuple[float, int, dict, float]:
+    """`_run_env` for a ProcessVectorEnv: the ALCs run here on the workers' measurements (fetched
+    with `call`, timed as "policy"); the workers profile their own phases. Returns (wall s, env
+    steps timed, the workers' summed phase seconds, policy s)."""
+    from .alc import ALC
+    venv.reset(seed=seed, options={"target_y": 0.0})
+    alcs = [ALC() for _ in range(venv.num_envs)]
+    for a in alcs:
+        a.reset(0.0)
+    t0, pol = None, 0.0
+    for k in range(warmup + steps):
+        if k == warmup:
+            venv.call("profile", True)
+            t0 = time.perf_counter()
+        tp = time.perf_counter()
+        ms = venv.call("measurements")
+        act = np.stack([a.act(m) for a, m in zip(alcs, ms)])
+        if k >= warmup:
+            pol += time.perf_counter() - tp
+        venv.step(act)  # SAME_STEP autoreset in the workers
+    wall = time.perf_counter() - t0
+    venv.call("profile", False, False)
+    tot: dict = {}
+    for snap in venv.call("profile_snapshot"):
+        for key, v in snap.items():
+            tot[key] = tot.get(key, 0.0) + v
+    return wall, steps * venv.num_envs, tot, pol
+
+
 def _phases(prof, steps: int, wall: float) -> dict:
     """ms per control step of the timed loop, by phase (see lhd_taichi.profiling)."""
     return prof.ms_per_step(prof.snapshot(), steps, wall)
@@ -77,6 +106,10 @@ def main_env(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="lhd bench env", description=__doc__.split("\n\n")[0])
     p.add_argument("--config", default="env")
     p.add_argument("--num-envs", type=int, default=4, help="batched environments (default 4)")
+    p.add_argument("--process-envs", type=int, default=0,
+                   help="environments of the process vector env, one worker process each (default: the CPU count)")
+    p.add_argument("--modes", default="single,batched,process",
+                   help="comma-separated: single, batched (one world, N envs), process (one process per env)")
     p.add_argument("--steps", type=int, default=96, help="timed control steps (default 96 = 6 s, the dig)")
     p.add_argument("--warmup", type=int, default=64, help="untimed steps first (the approach to the pile)")
     p.add_argument("--seed", type=int, default=0)
@@ -88,16 +121,20 @@ def main_env(argv: list[str]) -> int:
     cfg = load_env_config(a.config, _overrides(a.set))
     out = {"bench": "env", "preset": cfg.preset, "control_dt": cfg.control_dt,
            "depth": [cfg.ma_camera.height, cfg.ma_camera.width], **_cpu_info()}
-    _log("building one environment (the first run settles and caches the piles) ...")
-    env = MuckingEnv(cfg, seed=a.seed)
-    env.reset_pile(pile_shape="convex", seed=a.seed)
-    wall, n = _run_env(env, a.warmup, a.steps, False, a.seed, prof=env.world.prof)
-    out["single"] = {"steps_per_s": round(n / wall, 3), "realtime_factor": round(n * cfg.control_dt / wall, 3),
-                     "particles": int(env.world.soil.particle_count(0)), "substeps_per_control": env.world.last_substeps,
-                     "phases_ms": _phases(env.world.prof, a.steps, wall)}
-    _log("single:", out["single"])
-    env.close()
-    if a.num_envs > 1:
+    modes = [m.strip() for m in a.modes.split(",") if m.strip()]
+    from .profiling import PhaseProfiler
+    if "single" in modes:
+        _log("building one environment (the first run settles and caches the piles) ...")
+        env = MuckingEnv(cfg, seed=a.seed)
+        env.reset_pile(pile_shape="convex", seed=a.seed)
+        wall, n = _run_env(env, a.warmup, a.steps, False, a.seed, prof=env.world.prof)
+        out["single"] = {"steps_per_s": round(n / wall, 3), "realtime_factor": round(n * cfg.control_dt / wall, 3),
+                         "particles": int(env.world.soil.particle_count(0)),
+                         "substeps_per_control": env.world.last_substeps,
+                         "phases_ms": _phases(env.world.prof, a.steps, wall)}
+        _log("single:", out["single"])
+        env.close()
+    if "batched" in modes and a.num_envs > 1:
         venv = MuckingVectorEnv(a.num_envs, cfg, seed=a.seed)
         for e in venv.envs:
             e.reset_pile(pile_shape="convex", seed=a.seed)
@@ -109,6 +146,30 @@ def main_env(argv: list[str]) -> int:
                           "phases_ms": _phases(venv.world.prof, a.steps, wall)}
         _log("batched:", out["batched"])
         venv.close()
+    if "process" in modes:
+        from .async_vector import ProcessVectorEnv
+        npe = a.process_envs or (os.cpu_count() or 1)
+        _log(f"starting {npe} worker processes ...")
+        venv = ProcessVectorEnv(npe, cfg, seed=a.seed)
+        venv.call("reset_pile", pile_shape="convex", seed=a.seed)
+        wall, n, tot, pol = _run_process_env(venv, a.warmup, a.steps, a.seed)
+        # the workers' phases: ms per control step of one env (mean over the workers); "rest" here is
+        # the vector step's wall time not spent in the mean worker's phases (IPC, waiting for the
+        # slowest worker, the ALCs in this process)
+        ph = PhaseProfiler.ms_per_step(tot, n)
+        ph["policy"] = round(1e3 * pol / a.steps, 3)
+        step_ms = 1e3 * wall / a.steps
+        ph["rest"] = round(step_ms - sum(v for k, v in ph.items()), 3)
+        ph["total"] = round(step_ms, 3)
+        out["process"] = {"num_envs": npe, "steps_per_s": round(n / wall, 3),
+                          "realtime_factor_aggregate": round(n * cfg.control_dt / wall, 3),
+                          "realtime_factor_per_env": round(n * cfg.control_dt / wall / npe, 3),
+                          "taichi_threads_per_worker": 1, "phases_ms": ph}
+        _log("process:", out["process"])
+        venv.close()
+    vec = {k: out[k]["realtime_factor_aggregate"] for k in ("batched", "process") if k in out}
+    if vec:
+        out["best_vector"] = max(vec, key=vec.get)
     out["load_avg_1m_end"] = round(os.getloadavg()[0], 2)
     print(json.dumps(out), flush=True)
     return 0

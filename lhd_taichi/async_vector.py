@@ -1,0 +1,128 @@
+"""Vector env over worker processes: one MuckingEnv (its own CoupledWorld, n_envs = 1) per process,
+one Taichi thread each, so that N environments use N cores with no GIL or shared solver between
+them. Beside `lhd_taichi.vector.MuckingVectorEnv` (N slots in one world, one solver with a
+leading env axis, one process).
+
+`ProcessVectorEnv(num_envs, config, overrides, seed=, shared_memory=True)` is Gymnasium's
+`AsyncVectorEnv` (spawned workers, observations through shared memory, SAME_STEP autoreset:
+the observation returned when a loading ends is the next loading's first, the ending step's
+observation and info in `info["final_obs"]` / `info["final_info"]` masked by `info["_final_obs"]`,
+as `MuckingVectorEnv`), so `RslRlVecEnv` wraps either. The workers get `LHD_TI_THREADS=1`
+(`soil_mpm.runtime.init` reads it) and one BLAS/OpenMP thread; the spaces come from a world-less
+MuckingEnv in the parent (the parent builds no world and does not initialise Taichi).
+
+Privileged per-env access goes through `call`: `venv.call("measurements")` (a tuple of
+`Measurements`), `venv.call("target_y")`, `venv.call("reset_pile", pile_shape=...)`,
+`venv.call("profile", True)` / `venv.call("profile_snapshot")` (the workers' `PhaseProfiler`).
+`make_vec_env(num_envs, ..., kind="process"|"batched"|"auto")` builds either.
+"""
+from __future__ import annotations
+
+import multiprocessing
+import os
+from typing import Any, Mapping
+
+import numpy as np
+from gymnasium.vector import AsyncVectorEnv, AutoresetMode
+
+from .config import EnvConfig, load_env_config
+from .envs import MuckingEnv
+from .profiling import profiler_of
+
+#: environment variables a worker process starts with (one thread for Taichi, BLAS and OpenMP)
+WORKER_ENV = {"LHD_TI_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+class _SpacesOnlyWorld:
+    """Just enough of the world protocol for MuckingEnv.__init__ (spaces, metadata): no soil, no PyBullet."""
+    n_envs = 1
+
+    def __init__(self):
+        from lhd_common import load_drift
+        self.drift = load_drift()
+
+
+class WorkerMuckingEnv(MuckingEnv):
+    """MuckingEnv with the worker-side calls of ProcessVectorEnv (profiling; resets timed as "reset")."""
+
+    def reset(self, *, seed=None, options=None):
+        with profiler_of(self.world)("reset"):
+            return super().reset(seed=seed, options=options)
+
+    def profile(self, enabled: bool = True, reset: bool = True) -> None:
+        prof = getattr(self.world, "prof", None)
+        if prof is not None:
+            if reset:
+                prof.reset()
+            prof.enabled = bool(enabled)
+
+    def profile_snapshot(self) -> dict:
+        prof = getattr(self.world, "prof", None)
+        return {} if prof is None else prof.snapshot()
+
+    def particle_count(self) -> int:
+        return int(self.world.soil.particle_count(self.index)) if hasattr(self.world, "soil") else 0
+
+
+class _EnvFactory:
+    """Picklable env_fn: in a worker process the real env; in the parent process (AsyncVectorEnv's
+    dummy env, for the spaces) a world-less one."""
+
+    def __init__(self, cfg: EnvConfig, seed: int | None, world_factory=None):
+        self.cfg, self.seed, self.world_factory = cfg, seed, world_factory
+
+    def __call__(self):
+        if multiprocessing.parent_process() is None:
+            return MuckingEnv(self.cfg, world=_SpacesOnlyWorld())
+        os.environ.update(WORKER_ENV)
+        world = None if self.world_factory is None else self.world_factory(self.cfg)
+        return WorkerMuckingEnv(self.cfg, world=world, seed=self.seed)
+
+
+class ProcessVectorEnv(AsyncVectorEnv):
+    """N MuckingEnvs in N spawned worker processes (Gymnasium AsyncVectorEnv, SAME_STEP autoreset)."""
+
+    def __init__(self, num_envs: int, config: str | Mapping[str, Any] | EnvConfig | None = "env",
+                 overrides: Mapping[str, Any] | None = None, *, seed: int | None = None,
+                 shared_memory: bool = True, context: str = "spawn", world_factory=None):
+        """world_factory: a picklable callable cfg -> world run in each worker (a test double);
+        default: each worker's own CoupledWorld."""
+        if int(num_envs) < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        self.cfg = load_env_config(config, overrides)
+        fns = [_EnvFactory(self.cfg, None if seed is None else seed + i, world_factory) for i in range(int(num_envs))]
+        saved = {k: os.environ.get(k) for k in WORKER_ENV}
+        os.environ.update(WORKER_ENV)  # inherited by the spawned workers at their start
+        try:
+            super().__init__(fns, shared_memory=shared_memory, copy=True, context=context,
+                             autoreset_mode=AutoresetMode.SAME_STEP)
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+
+    def step(self, actions):
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != (self.num_envs, 4) or not np.all(np.isfinite(a)):
+            raise ValueError(f"actions must be a finite ({self.num_envs}, 4) array, got shape {a.shape}")
+        return super().step(np.clip(a, -1.0, 1.0))
+
+
+def make_vec_env(num_envs: int, config: str | Mapping[str, Any] | EnvConfig | None = "env",
+                 overrides: Mapping[str, Any] | None = None, *, seed: int | None = None, kind: str = "auto"):
+    """A vector env of `num_envs` loaders: kind "process" (ProcessVectorEnv, one process per env),
+    "batched" (MuckingVectorEnv, one world in this process) or "auto" (= DEFAULT_KIND: the one
+    `lhd bench env` measured fastest in aggregate; "batched" for a single env)."""
+    kind = DEFAULT_KIND if kind == "auto" else kind
+    if kind == "process" and int(num_envs) > 1:
+        return ProcessVectorEnv(num_envs, config, overrides, seed=seed)
+    if kind in ("process", "batched"):
+        from .vector import MuckingVectorEnv
+        return MuckingVectorEnv(num_envs, config, overrides, seed=seed)
+    raise ValueError(f"vector env kind must be 'process', 'batched' or 'auto', got {kind!r}")
+
+
+#: the vector env `make_vec_env(kind="auto")` builds (see docs/lhd_taichi.md, section 9)
+DEFAULT_KIND = "process"
