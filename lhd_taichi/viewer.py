@@ -207,6 +207,112 @@ class InteractiveViewer:
         self.app.run()
 
 
+class LegacyViewer:
+    """Open3D's classic OpenGL window (o3d.visualization.VisualizerWithKeyCallback): works where
+    the Filament GUI does not (it rendered under Xvfb here; the Filament window did not).
+    Keys: Space play/pause, Right/Left (or . and ,) next/previous frame, F next colour field,
+    C follow the bucket on/off, P export the frame as .ply, S screenshot PNG, Q/Esc quit.
+    The frame's time, bucket mass, fill and actions are printed to the terminal."""
+
+    def __init__(self, rec: Recording, path: Path, field: str = "height", follow: bool = True,
+                 screenshot: str | None = None, quit_after: float | None = None, window_size=(1280, 760)):
+        import open3d as o3d
+
+        from .render import drift_mesh, follow_view, frame_colors, vehicle_meshes
+        self.o3d, self.rec, self.path, self.field, self.follow = o3d, rec, path, field, follow
+        self.follow_view, self.frame_colors, self.vehicle_meshes = follow_view, frame_colors, vehicle_meshes
+        self.screenshot, self.quit_after = screenshot, quit_after
+        self.vis = o3d.visualization.VisualizerWithKeyCallback()
+        if not self.vis.create_window(f"lhd view - {path.name}", *window_size):
+            raise RecordingError("lhd view: could not open an Open3D window (no usable OpenGL display); "
+                                 "use --offscreen for an MP4")
+        opt = self.vis.get_render_option()
+        opt.background_color = np.array([0.07, 0.07, 0.09])
+        opt.point_size = 3.0
+        opt.light_on = False  # the meshes carry their baked shading (render._bake)
+        self.vis.add_geometry(drift_mesh(o3d, _drift(rec.meta)))
+        self.k, self.playing, self.names, self._geoms, self.quit = 0, False, [], [], False
+        self.dt = float(rec.meta.get("control_dt", 1 / 16)) * int(rec.meta.get("record_every", 8))
+        for key, fn in ((32, self._toggle), (262, lambda: self.step(1)), (263, lambda: self.step(-1)),
+                        (ord("."), lambda: self.step(1)), (ord(","), lambda: self.step(-1)),
+                        (ord("F"), self._next_field), (ord("C"), self._toggle_follow), (ord("P"), self._ply),
+                        (ord("S"), self._shot), (ord("Q"), self._quit), (256, self._quit)):
+            self.vis.register_key_callback(key, lambda vis, fn=fn: (fn(), False)[1])
+        self.show(0, first=True)
+
+    def _toggle(self):
+        self.playing = not self.playing
+
+    def _next_field(self):
+        self.field = FIELDS[(FIELDS.index(self.field) + 1) % len(FIELDS)]
+        print(f"colour field: {self.field}", flush=True)
+        self.show(self.k)
+
+    def _toggle_follow(self):
+        self.follow = not self.follow
+        self.show(self.k)
+
+    def _ply(self):
+        out = self.path.with_name(f"{self.path.stem}_frame{self.k:04d}.ply")
+        write_frame_ply(self.rec, self.k, out, self.field)
+        print(f"wrote {out}", flush=True)
+
+    def _shot(self, path: str | None = None):
+        p = path or str(self.path.with_name(f"{self.path.stem}_view{self.k:04d}.png"))
+        self.vis.capture_screen_image(p, do_render=True)
+        print(f"lhd view: screenshot {p}", flush=True)
+
+    def _quit(self):
+        self.quit = True
+
+    def step(self, d: int):
+        self.show((self.k + d) % len(self.rec))
+
+    def show(self, k: int, first: bool = False) -> None:
+        o3d = self.o3d
+        self.k = int(k)
+        fr = self.rec.frames[self.k]
+        for g in self._geoms:
+            self.vis.remove_geometry(g, reset_bounding_box=False)
+        self._geoms = []
+        x = np.asarray(fr["px"], float)
+        if len(x):
+            pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(x))
+            pc.colors = o3d.utility.Vector3dVector(self.frame_colors(fr, self.field))
+            self._geoms.append(pc)
+        boxes = list(zip(fr["box_c"], fr["box_R"], fr["box_he"]))
+        if boxes:
+            self._geoms += [m for m in self.vehicle_meshes(o3d, boxes, fr.get("box_kind")).values() if len(m.vertices)]
+        for g in self._geoms:
+            self.vis.add_geometry(g, reset_bounding_box=first)
+        if self.follow or first:
+            _, look, eye = self.follow_view(fr["bucket_pos"])
+            ctr = self.vis.get_view_control()
+            front = (eye - look) / np.linalg.norm(eye - look)
+            ctr.set_lookat(look.tolist()); ctr.set_front(front.tolist()); ctr.set_up([0.0, 0.0, 1.0])
+            ctr.set_zoom(0.35)
+        a = fr["actions"]
+        print(f"frame {self.k}/{len(self.rec) - 1}  t = {fr['t']:6.2f} s  bucket {fr['mass'] / 1e3:5.2f} t "
+              f"({100 * fr['fill']:4.1f} %)  throttle {a[0]:+.2f} steer {a[1]:+.2f} lift {a[2]:+.2f} tilt {a[3]:+.2f}"
+              f"  [{self.field}]", flush=True)
+
+    def run(self) -> None:
+        import time
+        t_open = last = time.monotonic()
+        while not self.quit and self.vis.poll_events():
+            self.vis.update_renderer()
+            now = time.monotonic()
+            if self.playing and now - last >= self.dt:
+                last = now
+                self.step(1)
+            if self.quit_after is not None and now - t_open >= self.quit_after:
+                if self.screenshot:
+                    self._shot(self.screenshot)
+                break
+            time.sleep(0.01)
+        self.vis.destroy_window()
+
+
 def _info(rec: Recording, path: Path) -> str:
     n = [len(f["px"]) for f in rec.frames]
     m = rec.meta
@@ -234,6 +340,9 @@ def main(argv: list[str]) -> int:
     p.add_argument("--screenshot", help="(window) save a screenshot PNG before --quit-after closes it")
     p.add_argument("--quit-after", type=float, help="(window) close after this many seconds")
     p.add_argument("--window", default="1280x760", help="(window) size WxH")
+    p.add_argument("--gui", default="classic", choices=["classic", "filament"],
+                   help="(window) classic: Open3D's OpenGL window with key controls (default; seen working under "
+                   "Xvfb); filament: the Open3D GUI with a side panel (did not render under Xvfb here)")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
     path = Path(a.file)
@@ -253,8 +362,9 @@ def main(argv: list[str]) -> int:
             return 0
         if has_display() and not a.offscreen:
             ww, wh = (int(v) for v in a.window.lower().split("x"))
-            InteractiveViewer(rec, path, a.field, follow=a.camera == "follow", screenshot=a.screenshot,
-                              quit_after=a.quit_after, window_size=(ww, wh)).run()
+            cls = InteractiveViewer if a.gui == "filament" else LegacyViewer
+            cls(rec, path, a.field, follow=a.camera == "follow", screenshot=a.screenshot,
+                quit_after=a.quit_after, window_size=(ww, wh)).run()
             return 0
         out = Path(a.out or path.with_suffix(".mp4"))
         mp4, n = render_mp4(rec, out, a.field, a.camera, (w, h), a.fps, a.renderer, progress=not a.no_progress)

@@ -109,3 +109,18 @@ def test_eval_record_on_a_non_lhd_env_is_refused_naming_it(tmp_path, capsys):
                     "--loadings", "2", "--out", str(tmp_path / "ev"), "--no-progress", "--record"])
     assert rc == 2
     assert "recording needs an lhd Mucking environment" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(__import__("shutil").which("xvfb-run") is None, reason="needs xvfb-run (apt-get install xvfb)")
+def test_interactive_window_opens_under_xvfb_and_takes_a_screenshot(rec_path, tmp_path):
+    import subprocess
+    import sys
+    shot = tmp_path / "shot.png"
+    cmd = ["xvfb-run", "-a", "-s", "-screen 0 1024x640x24", sys.executable, "-m", "lhd_taichi.cli", "view", str(rec_path),
+           "--screenshot", str(shot), "--quit-after", "2", "--window", "640x360"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=240)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "frame 0/2" in r.stdout
+    import imageio.v2 as imageio
+    img = imageio.imread(shot)
+    assert img.shape[:2] == (360, 640) and img[..., :3].std() > 5  # something was drawn
