@@ -1,12 +1,14 @@
 """`lhd view FILE`: look at a recording (`lhd demo --record`, `lhd eval --record`;
 lhd_taichi/recording.py).
 
-Where a display exists (DISPLAY / WAYLAND_DISPLAY set) it opens an interactive Open3D window:
-the drift, the loader and the particles in 3D (mouse: rotate, pan, zoom), a side panel with
-play / pause, a frame slider (scrub), the colour field, "follow bucket", the frame's time, bucket
-mass, fill and actions, and "export .ply" of the shown frame. Without a display (or with
-`--offscreen`) it renders the recording to an MP4 (`--out`, default FILE with .mp4) with the
-same pictures as `lhd demo` (lhd_taichi/render.py).
+Where a display exists (DISPLAY / WAYLAND_DISPLAY set) it opens an interactive Open3D window
+(mouse: rotate, pan, zoom). `--gui classic` (default): Open3D's OpenGL window with keys Space
+play/pause, Right/Left (or . ,) step, F colour field, C follow the bucket, P export .ply, S
+screenshot, Q quit; the frame's time, bucket mass, fill and actions print to the terminal (seen
+working under Xvfb, docs/viewer.md). `--gui filament`: the Open3D GUI with a side panel (play /
+pause, frame slider, colour field, follow, figures, export .ply); it did not render under Xvfb
+here. Without a display (or with `--offscreen`) it renders the recording to an MP4 (`--out`,
+default FILE with .mp4) with the same pictures as `lhd demo` (lhd_taichi/render.py).
 
     lhd view out/demo/recordings/loading_0001.npz                       # window, or MP4 when headless
     lhd view REC.npz --offscreen --field pressure --out rec.mp4         # MP4 coloured by pressure
