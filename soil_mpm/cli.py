@@ -320,7 +320,8 @@ def main(argv: list[str]) -> int:
     print(f"  {'figure':<32} {'measured':>11} {'reference':>11}  criterion")
     for f in s["figures"]:
         ok = "" if f["ok"] is None else ("  [ok]" if f["ok"] else "  [NOT MET]")
-        print(f"  {f['name']:<32} {_fmt(f['measured']):>11} {_fmt(f['reference']):>11}  {f['criterion']}{ok}")
+        meas = "nan" if f["measured"] is None else _fmt(f["measured"])  # NaN is stored as null in the JSON
+        print(f"  {f['name']:<32} {meas:>11} {_fmt(f['reference']):>11}  {f['criterion']}{ok}")
     out = Path(a.out or f"out/soil/{a.study}")
     print(f"  wrote {out}/summary.json" + "".join(f", {n}" for n in s["files"]))
     return 0
