@@ -61,7 +61,7 @@ def _push(s, bucket, n_envs, speed, step, seconds):
 
 def run(preset: str = "train", seconds: float = 2.0, speed: float = 1.6, n_envs: int = 1, step: float = 1.0 / 64,
         threads: int | None = None, shape: str = "convex", sleep: bool = True, pile_mass: float | None = None,
-        compare: bool = True, pile_depth: float | None = None) -> dict:
+        compare: bool = True, pile_depth: float | None = None, x_min: float | None = None) -> dict:
     from . import runtime
     rt = runtime.init(threads=threads)
     from . import piles
@@ -72,6 +72,8 @@ def run(preset: str = "train", seconds: float = 2.0, speed: float = 1.6, n_envs:
     over = {"sleep": {"enabled": bool(sleep)}}
     if pile_mass is not None:
         over["pile"] = {"mass": float(pile_mass)}
+    if x_min is not None:
+        over["domain"] = {"x_min": float(x_min)}
     cfg = load_soil_config(preset=preset, overrides=over)
     mp = int(1.15 * cfg.pile.mass / (cfg.material.density - cfg.material.density_spread) /
              (cfg.resolution.dx ** 3 / cfg.resolution.particles_per_cell))
@@ -92,7 +94,7 @@ def run(preset: str = "train", seconds: float = 2.0, speed: float = 1.6, n_envs:
     npart, subs, wall = s.particle_count(), r["subs"], r["wall"]
     out = {
         "bench": "soil", "preset": preset, "n_envs": n_envs, "particles": npart, "pile_t": round(cfg.pile.mass / 1e3, 1),
-        "pile_depth_m": drift.pile_depth,
+        "pile_depth_m": drift.pile_depth, "x_min_m": cfg.domain.x_min,
         "active_particles": int(r["act"]),
         "particle_substeps_per_s": round(npart * subs / wall),
         "active_particle_substeps_per_s": round(r["act"] * subs / wall),
@@ -137,6 +139,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--pile-mass", type=float, default=None, help="pile mass in kg (default: the config's)")
     ap.add_argument("--pile-depth", type=float, default=None,
                     help="length of the pile region along the drift, m (default: configs/drift.yaml's; 14 fits 700 t)")
+    ap.add_argument("--x-min", type=float, default=None,
+                    help="open end of the soil domain along the drift, m (default: configs/soil.yaml's)")
     ap.add_argument("--no-sleep", "--no-zone", dest="no_zone", action="store_true",
                     help="switch the active zone off (every particle simulated)")
     ap.add_argument("--no-compare", action="store_true", help="skip the zone-off comparison run")
@@ -144,7 +148,8 @@ def main(argv: list[str] | None = None) -> int:
     if a.pile_mass is not None and not (a.pile_mass > 0 and np.isfinite(a.pile_mass)):
         ap.error(f"--pile-mass must be a positive number of kg, got {a.pile_mass}")
     res = run(a.preset, a.seconds, a.speed, a.envs, a.step, threads=a.threads, shape=a.shape, sleep=not a.no_zone,
-              pile_mass=a.pile_mass, compare=not a.no_compare, pile_depth=a.pile_depth)
+              pile_mass=a.pile_mass, compare=not a.no_compare, pile_depth=a.pile_depth,
+              x_min=a.x_min)
     print(json.dumps(res))
     sys.stdout.flush()
     return 0

@@ -283,7 +283,8 @@ class MPMSolver(BoundaryMixin, ZoneMixin):
                       stress: np.ndarray | None = None, J: np.ndarray | None = None,
                       C: np.ndarray | None = None, state: np.ndarray | None = None) -> None:
         """Replace env's particles. x (n,3) m; v (n,3); stress (n,3,3) Pa (tension +);
-        J (n,); C (n,3,3); state (n,) (0 active, 2 terrain). All particles have the volume
+        J (n,); C (n,3,3); state (n,) (0 active, 2 terrain; an export's 1 and 3 become active).
+        All particles have the volume
         dx^3/ppc and the env's density. With the zone off every particle is made active."""
         env = self._check_env(env)
         x = np.asarray(x, dtype=np.float64)
@@ -313,8 +314,11 @@ class MPMSolver(BoundaryMixin, ZoneMixin):
         st = np.zeros(max(n, 1), np.int32)
         if state is not None:
             st[:n] = np.asarray(state, dtype=np.int32).reshape(n)
-            if np.any((st[:n] != ACTIVE) & (st[:n] != ASLEEP)):
-                raise ValueError(f"set_particles(env={env}): state must be 0 (active) or 2 (terrain)")
+            if np.any((st[:n] < ACTIVE) | (st[:n] > FAILED)):
+                raise ValueError(f"set_particles(env={env}): state must be 0 (active), 1 (active, about to "
+                                 f"merge), 2 (terrain) or 3 (failed), got {sorted(set(st[:n].tolist()) - {0, 1, 2, 3})}")
+            # an export's states: about-to-merge and failed (frozen) particles are made active
+            st[(st == WANT_SLEEP) | (st == FAILED)] = ACTIVE
         if not self.sleep_on:
             st[:] = ACTIVE
         self.k_set_rows(env, n, rows(x, (3,), 0.0), rows(v, (3,), 0.0), rows(C, (3, 3), 0.0),
