@@ -124,5 +124,8 @@ def make_vec_env(num_envs: int, config: str | Mapping[str, Any] | EnvConfig | No
     raise ValueError(f"vector env kind must be 'process', 'batched' or 'auto', got {kind!r}")
 
 
-#: the vector env `make_vec_env(kind="auto")` builds (see docs/lhd_taichi.md, section 9)
-DEFAULT_KIND = "process"
+#: the vector env `make_vec_env(kind="auto")` builds (see docs/lhd_taichi.md, section 9): on the
+#: shared 2-core machine, 2 envs, test pile, same sitting, the batched env measured 1.71x real time
+#: in aggregate against 1.50x for 2 worker processes (one Taichi thread each; the soil step of one
+#: worker took as long as the batched world's two-thread step of both envs), so batched stays.
+DEFAULT_KIND = "batched"
