@@ -115,13 +115,21 @@ def test_bucket_pushed_into_bed_meets_resistance_and_wakes_soil(fresh, block):
     for _ in range(40):
         fx.append(s.step(0.02).force[0, 0])
     assert s.active_count(0) > 0
-    assert np.mean(fx[-10:]) < -1000.0, "soil pushes back on the bucket (-x)"
+    # resistance over the last 0.2 s: at most the earthmoving equation's for a blade of the bucket's
+    # width through the whole bed above its floor (0.54 m; phi 35, tool friction 0.5), and in the
+    # band around the measured 16.5 kN (active-zone solver 4cf9296: 0.6x .. 1.6x)
+    from soil_mpm.earthmoving import fee
+    f_fee = fee(1.2, 0.54, 90.0, 35.0, float(s.rho[0]), tool_friction_deg=math.degrees(math.atan(0.5))).horizontal_force_n
+    f = -float(np.mean(fx[-10:]))
+    print(f"bucket push: {f / 1e3:.1f} kN resisting (FEE bound {f_fee / 1e3:.1f} kN)")
+    assert 9.9e3 < f < 26.4e3 and f < f_fee, f"soil resistance {f:.0f} N (FEE {f_fee:.0f} N)"
     pos, q = s.tool_pose(0)
     # the tool advanced with the soil's clock (within half a substep of the 0.8 s stepped)
     assert abs(s.clock_lead) <= 0.5 * s.stable_dt() + 1e-9
     assert pos[0] == pytest.approx(1.2 + 1.6 * (0.8 + s.clock_lead - lead0), abs=1e-4)
     m_in = s.mass_in_hull(0, hull_world(b, pos, q))
-    assert m_in > 50.0
+    # measured 718 kg; at most the bucket's inner volume (1.1 x 0.8 x 0.6 m) of soil
+    assert 400.0 < m_in < float(s.rho[0]) * 1.1 * 0.8 * 0.6, m_in
     assert s.total_mass(0) == len(x) * s.particle_mass(0)
     # emptying the bucket explicitly
     removed = s.remove_in_hull(0, hull_world(b, pos, q))
