@@ -108,10 +108,13 @@ class AtomicOnPolicyRunner(OnPolicyRunner):
                          self.out_dir / "ppo_policy.pt")
 
 
-def make_lhd_vec_env(num_envs: int = 2, config: str = "env", overrides: dict | None = None, seed: int | None = None):
-    """The batched loader for rsl-rl: lhd_taichi.vector.RslRlVecEnv over MuckingVectorEnv (imported lazily)."""
-    from lhd_taichi.vector import MuckingVectorEnv, RslRlVecEnv
-    return RslRlVecEnv(MuckingVectorEnv(num_envs, config, overrides, seed=seed))
+def make_lhd_vec_env(num_envs: int = 2, config: str = "env", overrides: dict | None = None, seed: int | None = None,
+                     kind: str = "auto"):
+    """The vector loader for rsl-rl: lhd_taichi.vector.RslRlVecEnv over `lhd_taichi.async_vector.make_vec_env`
+    (kind "auto" = the fastest measured: one worker process per env; "batched": one world; imported lazily)."""
+    from lhd_taichi.async_vector import make_vec_env
+    from lhd_taichi.vector import RslRlVecEnv
+    return RslRlVecEnv(make_vec_env(num_envs, config, overrides, seed=seed, kind=kind))
 
 
 def _is_vec_env(env) -> bool:  # rsl-rl only duck-types its VecEnv

@@ -124,8 +124,9 @@ def make_vec_env(num_envs: int, config: str | Mapping[str, Any] | EnvConfig | No
     raise ValueError(f"vector env kind must be 'process', 'batched' or 'auto', got {kind!r}")
 
 
-#: the vector env `make_vec_env(kind="auto")` builds (see docs/lhd_taichi.md, section 9): on the
-#: shared 2-core machine, 2 envs, test pile, same sitting, the batched env measured 1.71x real time
-#: in aggregate against 1.50x for 2 worker processes (one Taichi thread each; the soil step of one
-#: worker took as long as the batched world's two-thread step of both envs), so batched stays.
-DEFAULT_KIND = "batched"
+#: the vector env `make_vec_env(kind="auto")` builds (see docs/lhd_taichi.md, section 9): train pile,
+#: active-zone solver, 2 envs, one sitting (load 1.5-3): 2 worker processes 2.93x real time in
+#: aggregate, the batched world 1.30x, one env 1.60x (a one-thread worker's soil step costs what a
+#: two-thread one does; the batched world's soil costs 2.4x one env's). On the small test pile under
+#: more load (another job holding about a core) batched was ahead by ~10 %; process is the default.
+DEFAULT_KIND = "process"
