@@ -210,7 +210,7 @@ def run_alc_loadings(cfg, alc_cfg, piles=("convex", "concave", "left_skewed", "r
             rec = {k2: info[k2] for k2 in ("mass", "duration", "energy", "position_error", "failure", "fill_fraction",
                                             "flatness", "pile_shape", "loading_index")}
             rec["target_y"] = y
-            rec["soil_error"] = "soil_error" in info
+            rec["soil_error"] = str(info["soil_error"]) if info.get("soil_error") else False
             recs.append(rec)
             if record_file is not None:  # written as we go: a cut run keeps its loadings
                 record_file.write(json.dumps(rec) + "\n")

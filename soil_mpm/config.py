@@ -30,6 +30,9 @@ class MaterialConfig:
     cohesion: float = 6.0e3              # Pa [paper]
     dilatancy_angle_deg: float = 0.0     # deg, plastic potential angle (non-associated when < phi)
     tension_cutoff: float = -1.0         # Pa, max principal tension; < 0 means "at the MC apex c/tan(phi)"
+    # a particle dilated beyond this volume ratio J is loose rock without a contact network:
+    # its stress is zeroed and J held there [modelling shortcut: docs/soil_mpm.md, blow-ups]
+    loose_volume_ratio: float = 1.5
     density: float = 2700.0              # kg/m^3 mean [paper]
     density_spread: float = 200.0        # kg/m^3 half-width of the uniform per-pile perturbation [paper]
 
@@ -41,6 +44,7 @@ class MaterialConfig:
         require(-1.0 < self.poisson_ratio < 0.5, f"material 'poisson_ratio' must be in (-1, 0.5), got {self.poisson_ratio}")
         require(0.0 < self.friction_angle_deg < 89.0, f"material 'friction_angle_deg' must be in (0, 89), got {self.friction_angle_deg}")
         require(self.cohesion >= 0, f"material 'cohesion' must be >= 0, got {self.cohesion}")
+        require(self.loose_volume_ratio > 1.0, f"material 'loose_volume_ratio' must be > 1, got {self.loose_volume_ratio}")
         require(0.0 <= self.dilatancy_angle_deg <= self.friction_angle_deg,
                 f"material 'dilatancy_angle_deg' must be in [0, friction_angle_deg], got {self.dilatancy_angle_deg}")
         require(self.density > 0, f"material 'density' must be > 0, got {self.density}")

@@ -142,6 +142,7 @@ class MPMSolver(BoundaryMixin, ZoneMixin):
             raise ValueError(f"sleep.zone_margin = {self.zone_margin} m is smaller than one grid cell ({dx} m): "
                              "the zone must hold the tool's contact shell and the soil around it")
         self.K = int(c.resolution.p2g_partitions)
+        self.j_loose = float(c.material.loose_volume_ratio)
         E, P, G3 = self.E, self.P, (self.E, self.NX, self.NY, self.NZ)
 
         # --- particles
@@ -971,8 +972,15 @@ class MPMSolver(BoundaryMixin, ZoneMixin):
                 coh *= self.pen_scale[e]
         sg = update_stress(self.sig[e, p], nC, dt, self.lam[e], self.mu[e], self.model[e], self.sinphi[e],
                            self.sinpsi[e], coh, self.tcut[e])
+        Jn = self.J[e, p] * (ti.Matrix.identity(ti.f32, 3) + dt * nC).determinant()
+        if Jn > self.j_loose:
+            # loose: dilated past material.loose_volume_ratio the rock has no contact network
+            # and carries no stress; J held (else J sigma grows without bound on separating
+            # grains and throws the nodes they touch: the start-of-loading blow-ups)
+            Jn = self.j_loose
+            sg = ti.Matrix.zero(ti.f32, 3, 3)
         self.sig[e, p] = sg
-        self.J[e, p] *= (ti.Matrix.identity(ti.f32, 3) + dt * nC).determinant()
+        self.J[e, p] = Jn
         xn = xp + dt * nv
         self.v[e, p] = nv
         self.C[e, p] = nC

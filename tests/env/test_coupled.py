@@ -227,15 +227,19 @@ def test_reset_clears_spill_where_the_bucket_lands(env, world):
     assert np.allclose(after[-len(beside):], beside, atol=1e-3), "soil beside the bucket was moved or removed"
 
 
-def test_soil_blow_up_ends_loading_and_rebuilds_pile(env, world):
+def test_soil_blow_up_ends_loading_and_rebuilds_pile(env, world, monkeypatch):
     env.reset_pile(pile_shape="convex", seed=6)
     env.reset(seed=6, options={"target_y": 0.0})
     env.step(np.zeros(4))
-    vs = world.soil.v_slice.to_numpy()
-    vs[0, :] = 0.0
-    vs[0, 5] = 100.0  # what a blown-up grid looks like to the guard
-    world.soil.v_slice.from_numpy(vs)
+    real = world.soil.max_grid_speed
+
+    def blown_up():  # what a blown-up grid looks like to the guard: env 0's grid at 100 m/s
+        v = real()
+        v[0] = 100.0
+        return v
+    monkeypatch.setattr(world.soil, "max_grid_speed", blown_up)
     _, _, te, tr, info = env.step(np.zeros(4))
+    monkeypatch.setattr(world.soil, "max_grid_speed", real)
     assert tr and not te and info["failure"] and "blow-up" in info["soil_error"]
     assert world.soil.particle_count(0) == 0
     _, info = env.reset(options={"target_y": 0.0})
