@@ -32,7 +32,7 @@ class MaterialConfig:
     tension_cutoff: float = -1.0         # Pa, max principal tension; < 0 means "at the MC apex c/tan(phi)"
     # a particle dilated beyond this volume ratio J is loose rock without a contact network:
     # its stress is zeroed and J held there [modelling shortcut: docs/soil_mpm.md, blow-ups]
-    loose_volume_ratio: float = 1.5
+    loose_volume_ratio: float = 3.0
     density: float = 2700.0              # kg/m^3 mean [paper]
     density_spread: float = 200.0        # kg/m^3 half-width of the uniform per-pile perturbation [paper]
 
