@@ -813,12 +813,17 @@ class MPMSolver(BoundaryMixin, ZoneMixin):
         """P2G of every active particle (partition c of env e's list into grid copy c)."""
         ti.loop_config(block_dim=1)
         for e, c in ti.ndrange(self.E, self.K):
-            n = self.n_act[e]
-            pm = self.rho[e] * self.p_vol
-            for k in range(c * n // self.K, (c + 1) * n // self.K):
+            lo, hi, pm = self._partition(e, c)
+            for k in range(lo, hi):
                 p = self.alist[e, k]
                 if self.state[e, p] != FAILED:  # frozen until the list is compacted
                     self._scatter(c, e, p, dt, pm, stamp)
+
+    @ti.func
+    def _partition(self, e, c):
+        """Partition c of env e's active list: [lo, hi) and the particle mass."""
+        n = self.n_act[e]
+        return c * n // self.K, (c + 1) * n // self.K, self.rho[e] * self.p_vol
 
     @ti.kernel
     def k_substep(self, dt: ti.f32, damping: ti.f32, check: ti.i32, zone_on: ti.i32, stamp: ti.i32,
@@ -863,9 +868,8 @@ class MPMSolver(BoundaryMixin, ZoneMixin):
         if ti.static(scatter_next):
             ti.loop_config(block_dim=1)
             for e, c in ti.ndrange(self.E, self.K):
-                n = self.n_act[e]
-                pm = self.rho[e] * self.p_vol
-                for k in range(c * n // self.K, (c + 1) * n // self.K):
+                lo, hi, pm = self._partition(e, c)
+                for k in range(lo, hi):
                     p = self.alist[e, k]
                     if self.state[e, p] != FAILED:
                         self._g2p(e, p, dt, zone_on)
