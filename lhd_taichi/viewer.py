@@ -14,6 +14,7 @@ default FILE with .mp4) with the same pictures as `lhd demo` (lhd_taichi/render.
     lhd view REC.npz --offscreen --field pressure --out rec.mp4         # MP4 coloured by pressure
     lhd view REC.npz --ply 12 --ply-out frame12.ply                     # frame 12 as a PLY point cloud
     lhd view REC.npz --info                                             # what is in the file
+    lhd view REC.npz --rrd rec.rrd --field plastic                      # a Rerun .rrd file (rerun rec.rrd)
 
 Colour fields: height, speed, pressure, plastic (mobilised Mohr-Coulomb strength, 1 = yielding),
 state (active / settling / asleep / failed).
@@ -339,6 +340,9 @@ def main(argv: list[str]) -> int:
     p.add_argument("--ply", type=int, metavar="FRAME", help="export frame FRAME as a .ply point cloud and exit")
     p.add_argument("--ply-out", help="PLY path (default: FILE_frameNNNN.ply)")
     p.add_argument("--info", action="store_true", help="print what the recording holds and exit")
+    p.add_argument("--rrd", nargs="?", const="", default=None, metavar="OUT",
+                   help="write the recording as a Rerun .rrd file (default OUT: FILE with .rrd) and exit "
+                   "(lhd_taichi/rerun_export.py; open it with `rerun OUT`)")
     p.add_argument("--screenshot", help="(window) save a screenshot PNG before --quit-after closes it")
     p.add_argument("--quit-after", type=float, help="(window) close after this many seconds")
     p.add_argument("--window", default="1280x760", help="(window) size WxH")
@@ -361,6 +365,12 @@ def main(argv: list[str]) -> int:
             out = Path(a.ply_out or path.with_name(f"{path.stem}_frame{a.ply:04d}.ply"))
             write_frame_ply(rec, a.ply, out, a.field)
             print(f"lhd view: frame {a.ply} -> {out}")
+            return 0
+        if a.rrd is not None:
+            from .rerun_export import export_rrd
+            out, n = export_rrd(rec, Path(a.rrd or path.with_suffix(".rrd")), a.field, progress=not a.no_progress)
+            print(f"lhd view: {n['frames']} frames ({n['points']} points, {n['scalars']} scalars) -> {out} "
+                  f"(open with `rerun {out}`)")
             return 0
         if has_display() and not a.offscreen:
             ww, wh = (int(v) for v in a.window.lower().split("x"))

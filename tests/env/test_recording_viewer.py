@@ -124,3 +124,35 @@ def test_interactive_window_opens_under_xvfb_and_takes_a_screenshot(rec_path, tm
     import imageio.v2 as imageio
     img = imageio.imread(shot)
     assert img.shape[:2] == (360, 640) and img[..., :3].std() > 5  # something was drawn
+
+
+def test_view_exports_a_rerun_rrd_that_reads_back(rec_path, tmp_path, capsys):
+    """`lhd view FILE --rrd OUT`: the .rrd read back with rerun's own reader holds the particles of
+    every frame (positions equal to the recording's, on the `time` timeline in seconds), the
+    loader, the depth images and the scalars."""
+    pytest.importorskip("rerun", reason="rerun-sdk (the viewer extra)")
+    from rerun.chunk import RrdReader
+
+    from lhd_taichi.rerun_export import rrd_contents
+    from lhd_taichi.viewer import main
+    out = tmp_path / "rec.rrd"
+    assert main([str(rec_path), "--rrd", str(out), "--field", "pressure", "--no-progress"]) == 0
+    assert "3 frames" in capsys.readouterr().out
+    rows = rrd_contents(out)
+    for ent in ("/world/soil", "/world/soil/in_bucket", "/world/loader/boxes", "/world/loader/wheels",
+                "/world/loader/links/bucket", "/world/loader/bucket_frame", "/cameras/ma_depth", "/bucket/mass_t",
+                "/actions/throttle", "/actions/tilt", "/reward/total", "/reward/r_l"):
+        assert rows.get(ent) == 3, (ent, rows)
+    assert "/world/drift" in rows and "/cameras/mpa_depth" in rows  # static
+    rec = Recording.load(rec_path)
+    got = {}
+    for ch in RrdReader(str(out)).stream():
+        if ch.entity_path != "/world/soil":
+            continue
+        rb = ch.to_record_batch()
+        ts = rb.column("time").cast("int64").to_numpy()
+        for t, pos in zip(ts, rb.column("Points3D:positions").to_pylist()):
+            got[round(t * 1e-9, 3)] = np.asarray(pos, np.float32)
+    assert sorted(got) == [round(f["t"], 3) for f in rec.frames]
+    for f in rec.frames:
+        np.testing.assert_allclose(got[round(f["t"], 3)], f["px"][~f["in_bucket"]])
