@@ -16,6 +16,8 @@ def train_main(argv: list[str]) -> int:
     p.add_argument("--out", help="output directory (overrides out_dir)")
     p.add_argument("--seed", type=int)
     p.add_argument("--no-progress", action="store_true")
+    from hrl.distributed import RayUnavailable, add_ray_arguments, ray_options
+    add_ray_arguments(p)
     a = p.parse_intermixed_args(argv)
     from hrl.config import load_train_config, parse_overrides
     try:
@@ -37,17 +39,25 @@ def train_main(argv: list[str]) -> int:
               f"(nothing was overwritten)", file=sys.stderr)
         return 2
     try:
-        result = train(cfg, resume=a.resume)
-    except (ValueError, TypeError, KeyError, FileNotFoundError) as e:
+        result = train(cfg, resume=a.resume, ray=ray_options(a))
+    except (ValueError, TypeError, KeyError, FileNotFoundError, RayUnavailable) as e:
         print(f"lhd train: {e}", file=sys.stderr)
         return 2
     print(json.dumps({k: v for k, v in result.items() if isinstance(v, (int, float, str))}))
     return 0
 
 
-def train(cfg, resume: bool = False) -> dict:
+def train(cfg, resume: bool = False, ray: dict | None = None) -> dict:
+    """One run; `ray` (hrl.distributed: {"address", "workers"}) collects the episodes on Ray rollout workers."""
+    if ray is not None and cfg.kind != "sac":
+        raise ValueError(f"--ray: kind '{cfg.kind}' does not run on Ray yet (kind 'sac' does: rollout workers "
+                         f"and one learner, docs/ray.md)")
     if cfg.kind == "sac":
         from hrl.trainer import SACTrainer
+        if ray is not None:
+            from hrl.distributed import connect, train_sac_on_ray
+            connect(ray.get("address"))  # first: a bad address fails before the env and networks are built
+            return train_sac_on_ray(SACTrainer(cfg), resume, **ray)
         return SACTrainer(cfg).train(resume)
     if cfg.kind == "options":
         from hrl.options import OptionsTrainer
@@ -72,6 +82,8 @@ def eval_main(argv: list[str]) -> int:
     p.add_argument("--record-every", type=int, default=8, metavar="N", help="a recorded frame every N control steps")
     p.add_argument("--record-subsample", type=int, default=1, metavar="K",
                    help="keep every K-th particle in the recordings (and all in the bucket)")
+    from hrl.distributed import RayUnavailable, add_ray_arguments, ray_options
+    add_ray_arguments(p)
     a = p.parse_args(argv)
     if a.record_every < 1 or a.record_subsample < 1:
         p.error("--record-every and --record-subsample must be >= 1")
@@ -110,8 +122,8 @@ def eval_main(argv: list[str]) -> int:
         recorder = LoadingRecorder(Path(a.record or Path(cfg.out_dir) / "recordings"), every=a.record_every,
                                    subsample=a.record_subsample, meta={"controller": f"{cfg.positions} + {cfg.ma}"})
     try:
-        m = evaluate(cfg, recorder)
-    except (ValueError, TypeError, KeyError, FileNotFoundError) as e:
+        m = evaluate(cfg, recorder, ray_options(a))
+    except (ValueError, TypeError, KeyError, FileNotFoundError, RayUnavailable) as e:
         print(f"lhd eval: {e}", file=sys.stderr)
         return 2
     print((__import__("pathlib").Path(cfg.out_dir) / "metrics.md").read_text())

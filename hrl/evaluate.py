@@ -6,6 +6,9 @@ density (2900 kg/m^3); repeated to N loadings (953 by default, so the last seque
 Every loading's record is appended to `out_dir/loadings.jsonl` (flushed and fsynced) as soon as it ends;
 a rerun with the same settings resumes: complete sequences are kept, a sequence cut short is run again
 from its fresh pile (the pile state itself is not saved). Seeds depend on the loading index only.
+The plan (`protocol_plan`: one item per sequence) and its ledger (`Ledger`) are shared by the two executors: this
+module's, in order in one world, and Ray's (`--ray`, hrl/distributed.py: sequences on parallel workers, merged back
+in plan order through `loadings.ahead.jsonl`; docs/ray.md).
 
 Outputs: metrics.md and metrics.csv (all / completed loadings: mass, productivity, energy, position error,
 failure %), summary.json, and the figures mass_scatter.png (mass vs duration and vs energy),
@@ -17,6 +20,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -34,7 +38,7 @@ def _meta(cfg: EvalConfig) -> dict:
             "env": {"id": cfg.env.id, "kwargs": dict(cfg.env.kwargs)}}
 
 
-def _read_records(path: Path) -> list[dict]:
+def _read_records(path: Path, stop_at_torn: bool = True) -> list[dict]:
     recs = []
     if path.exists():
         with open(path) as f:
@@ -45,7 +49,8 @@ def _read_records(path: Path) -> list[dict]:
                 try:
                     recs.append(json.loads(line))
                 except json.JSONDecodeError:
-                    break  # a torn last line from a killed run
+                    if stop_at_torn:
+                        break  # a torn last line from a killed run
     return recs
 
 
@@ -59,78 +64,216 @@ def _rewrite(path: Path, recs: list[dict]) -> None:
     os.replace(tmp, path)
 
 
-def run_protocol(cfg: EvalConfig, recorder=None) -> list[dict]:
-    out = Path(cfg.out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    meta_path, rec_path = out / "eval_meta.json", out / "loadings.jsonl"
-    meta = _meta(cfg)
-    if meta_path.exists():
-        old = json.loads(meta_path.read_text())
-        diff = [k for k in META_KEYS if old.get(k) != meta.get(k)]
-        if diff:
-            raise ValueError(f"{out} holds an evaluation with different {diff}; use another --out "
-                             f"(nothing was changed there)")
-    else:
-        meta_path.write_text(json.dumps(meta, indent=1))
-    recs = _read_records(rec_path)
-    L, N = cfg.loadings_per_pile, cfg.loadings
-    keep = len(recs) if len(recs) >= N else (len(recs) // L) * L
-    if keep != len(recs) or (rec_path.exists() and len(recs) != sum(1 for _ in open(rec_path))):
-        _rewrite(rec_path, recs[:keep])
-    recs = recs[:keep]
-    if len(recs) >= N:
-        return recs[:N]
+def _append(path: Path, recs: list[dict]) -> None:
+    """Append records in one write, flushed and fsynced."""
+    with open(path, "a") as f:
+        f.write("".join(json.dumps(r) + "\n" for r in recs))
+        f.flush()
+        os.fsync(f.fileno())
 
-    env = make_env(cfg.env)
-    check_loading_env(env)
-    yrange = target_range(env, cfg.target_y_range)
-    ma = load_loading_controller(cfg.ma, cfg.device)
-    pos = load_position_controller(cfg.positions, yrange, cfg.device)
+
+# ---- the plan: one list of sequences, run by either executor (here in order, or on Ray: hrl/distributed.py) ---
+@dataclass(frozen=True)
+class PlanItem:
+    """One sequence of the protocol: consecutive loadings `first`..`stop - 1` on a fresh `pile`. The unit of work:
+    the pile evolves over the sequence, so its loadings run in order in one world, and a sequence cut short (a
+    killed run or worker) is run again from its fresh pile (the pile state itself is not saved)."""
+    sequence: int
+    pile: str
+    first: int
+    stop: int
+    pile_seed: int
+    position_seed: int
+
+    @property
+    def indices(self) -> range:
+        return range(self.first, self.stop)
+
+
+def protocol_plan(cfg: EvalConfig) -> list[PlanItem]:
+    """The sequences of the evaluation, in plan order. Seeds depend on the sequence and loading index only."""
+    L, N = cfg.loadings_per_pile, cfg.loadings
+    return [PlanItem(s, cfg.piles[s % len(cfg.piles)], s * L, min(N, (s + 1) * L), cfg.seed * 100_003 + s,
+                     cfg.seed * 7_919 + s) for s in range(-(-N // L))]
+
+
+def loading_seed(cfg: EvalConfig, i: int) -> int:
+    return (cfg.seed * 1_000_003 + i) % 2**31
+
+
+class EvalSession:
+    """One world with its controllers (the serial run's, or one Ray worker's), running plan items."""
+
+    def __init__(self, cfg: EvalConfig, recorder=None):
+        self.cfg, self.recorder = cfg, recorder
+        self.env = make_env(cfg.env)
+        try:
+            check_loading_env(self.env)
+            self.yrange = target_range(self.env, cfg.target_y_range)
+            self.ma = load_loading_controller(cfg.ma, cfg.device)
+            self.pos = load_position_controller(cfg.positions, self.yrange, cfg.device)
+        except Exception:
+            self.env.close()
+            raise
+
+    def run(self, item: PlanItem):
+        """Yield the records of the item's loadings, one as each loading ends."""
+        cfg, env, ma, pos, recorder = self.cfg, self.env, self.ma, self.pos, self.recorder
+        env.unwrapped.reset_pile(pile_shape=item.pile, max_generation=0, density=cfg.density, seed=item.pile_seed)
+        if hasattr(pos, "seed"):
+            pos.seed(item.position_seed)
+        for i in item.indices:
+            k = i - item.first
+            if hasattr(pos, "bind"):
+                pos.bind(env)
+            y = float(pos.choose_position(env.unwrapped.position_observation()))
+            obs, info = env.reset(seed=loading_seed(cfg, i), options={"target_y": y})
+            if hasattr(ma, "bind"):
+                ma.bind(env)
+            ma.reset(y)
+            if recorder is not None:  # lhd_taichi.recording.LoadingRecorder (`lhd eval --record`)
+                recorder.begin(env, i, pile=item.pile, target_y=y, ma=cfg.ma, positions=cfg.positions)
+            done, steps, info = False, 0, {}
+            while not done:
+                act = np.asarray(ma.act(obs), np.float32)
+                if recorder is not None:
+                    recorder.step(env, act, obs, info)
+                obs, _, term, trunc, info = env.step(act)
+                done, steps = bool(term or trunc), steps + 1
+            rec = loading_record(info, term, trunc)
+            rec.update(index=i, sequence=item.sequence, position_in_sequence=k + 1, pile=item.pile, target_y=y,
+                       steps=steps)
+            if recorder is not None:
+                rec["recording"] = str(recorder.end(rec))
+            yield rec
+
+    def close(self):
+        self.env.close()
+
+
+class Ledger:
+    """The records of an evaluation on disk, in plan order, and what is left to run.
+
+    `loadings.jsonl` holds the records of the plan's first loadings in plan order (appended and fsynced as
+    they end). A sequence that completes while an earlier one is still running (the Ray executor) goes to
+    `loadings.ahead.jsonl` first (one fsynced write per sequence) and moves into `loadings.jsonl` as soon as
+    the sequences before it are there; a killed run keeps both, and a restarted one (either executor) runs only
+    the sequences found in neither. `eval_log.jsonl` gets one line per sequence run (executor, worker, time)."""
+
+    def __init__(self, cfg: EvalConfig):
+        self.cfg = cfg
+        out = self.out = Path(cfg.out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        meta_path = out / "eval_meta.json"
+        self.path, self.ahead_path, self.log_path = out / "loadings.jsonl", out / "loadings.ahead.jsonl", out / "eval_log.jsonl"
+        meta = _meta(cfg)
+        if meta_path.exists():
+            old = json.loads(meta_path.read_text())
+            diff = [k for k in META_KEYS if old.get(k) != meta.get(k)]
+            if diff:
+                raise ValueError(f"{out} holds an evaluation with different {diff}; use another --out "
+                                 f"(nothing was changed there)")
+        else:
+            meta_path.write_text(json.dumps(meta, indent=1))
+        self.plan = protocol_plan(cfg)
+        recs = _read_records(self.path)
+        L, N = cfg.loadings_per_pile, cfg.loadings
+        keep = len(recs) if len(recs) >= N else (len(recs) // L) * L
+        if keep != len(recs) or (self.path.exists() and len(recs) != sum(1 for _ in open(self.path))):
+            _rewrite(self.path, recs[:keep])
+        self.recs = recs[:keep]
+        self.ahead: dict[int, list[dict]] = {}
+        by_seq: dict[int, dict[int, dict]] = {}
+        for r in _read_records(self.ahead_path, stop_at_torn=False):
+            by_seq.setdefault(int(r.get("sequence", -1)), {})[int(r.get("index", -1))] = r
+        for item in self.plan:
+            got = by_seq.get(item.sequence, {})
+            if item.first >= len(self.recs) and all(i in got for i in item.indices):
+                self.ahead[item.sequence] = [got[i] for i in item.indices]
+        self.drain()
+
+    @property
+    def complete(self) -> bool:
+        return len(self.recs) >= self.cfg.loadings
+
+    def next_sequence(self) -> int:
+        return len(self.recs) // self.cfg.loadings_per_pile if not self.complete else len(self.plan)
+
+    def todo(self) -> list[PlanItem]:
+        """The plan items still to run, in plan order."""
+        n = self.next_sequence()
+        return [it for it in self.plan[n:] if it.sequence not in self.ahead]
+
+    def append(self, rec: dict) -> None:
+        """One record of the next sequence in plan order (the serial executor, as each loading ends)."""
+        assert rec["sequence"] == self.next_sequence(), (rec["sequence"], self.next_sequence())
+        _append(self.path, [rec])
+        self.recs.append(rec)
+
+    def commit(self, item: PlanItem, recs: list[dict]) -> None:
+        """A whole sequence's records (the Ray executor, in any order)."""
+        if [r["index"] for r in recs] != list(item.indices):
+            raise ValueError(f"sequence {item.sequence}: records for loadings {[r['index'] for r in recs]}, "
+                             f"expected {list(item.indices)}")
+        if item.sequence == self.next_sequence():
+            _append(self.path, recs)
+            self.recs.extend(recs)
+        else:
+            _append(self.ahead_path, recs)
+            self.ahead[item.sequence] = list(recs)
+        self.drain()
+
+    def drain(self) -> None:
+        """Move the sequences of the ahead file that now follow the plan-order records into loadings.jsonl."""
+        while not self.complete and self.next_sequence() in self.ahead:
+            recs = self.ahead.pop(self.next_sequence())
+            _append(self.path, recs)
+            self.recs.extend(recs)
+        if not self.ahead and self.ahead_path.exists():
+            self.ahead_path.unlink()
+
+    def log(self, item: PlanItem, **kw) -> None:
+        _append(self.log_path, [{"sequence": item.sequence, "loadings": len(item.indices), **kw}])
+
+
+def run_protocol(cfg: EvalConfig, recorder=None, ray=None) -> list[dict]:
+    """Run (or resume) the evaluation; the records in plan order. `ray`: None runs here, in order; else the
+    options of hrl.distributed.run_eval_on_ray (e.g. {"address": "auto", "workers": 2})."""
+    ledger = Ledger(cfg)
+    if not ledger.complete and ledger.todo():
+        if ray is not None:
+            from hrl.distributed import run_eval_on_ray
+            run_eval_on_ray(cfg, ledger, recorder=recorder, **dict(ray))
+        else:
+            _run_serial(cfg, ledger, recorder)
+    if not ledger.complete:  # pragma: no cover - an executor returned without finishing
+        raise RuntimeError(f"{cfg.out_dir}: the evaluation stopped at {len(ledger.recs)} of {cfg.loadings} loadings")
+    return ledger.recs[:cfg.loadings]
+
+
+def _run_serial(cfg: EvalConfig, ledger: Ledger, recorder=None) -> None:
+    import socket
+    import time
+    session = EvalSession(cfg, recorder)
     bar = None
     if cfg.progress:
         from tqdm import tqdm
-        bar = tqdm(total=N, initial=len(recs), unit="loading", dynamic_ncols=True, leave=False)
+        bar = tqdm(total=cfg.loadings, initial=len(ledger.recs) + sum(map(len, ledger.ahead.values())),
+                   unit="loading", dynamic_ncols=True, leave=False)
     try:
-        with open(rec_path, "a") as f:
-            for i in range(len(recs), N):
-                seq, k = divmod(i, L)
-                pile = cfg.piles[seq % len(cfg.piles)]
-                if k == 0:
-                    env.unwrapped.reset_pile(pile_shape=pile, max_generation=0, density=cfg.density,
-                                             seed=cfg.seed * 100_003 + seq)
-                    if hasattr(pos, "seed"):
-                        pos.seed(cfg.seed * 7_919 + seq)
-                if hasattr(pos, "bind"):
-                    pos.bind(env)
-                y = float(pos.choose_position(env.unwrapped.position_observation()))
-                obs, info = env.reset(seed=(cfg.seed * 1_000_003 + i) % 2**31, options={"target_y": y})
-                if hasattr(ma, "bind"):
-                    ma.bind(env)
-                ma.reset(y)
-                if recorder is not None:  # lhd_taichi.recording.LoadingRecorder (`lhd eval --record`)
-                    recorder.begin(env, i, pile=pile, target_y=y, ma=cfg.ma, positions=cfg.positions)
-                done, steps, info = False, 0, {}
-                while not done:
-                    act = np.asarray(ma.act(obs), np.float32)
-                    if recorder is not None:
-                        recorder.step(env, act, obs, info)
-                    obs, _, term, trunc, info = env.step(act)
-                    done, steps = bool(term or trunc), steps + 1
-                rec = loading_record(info, term, trunc)
-                rec.update(index=i, sequence=seq, position_in_sequence=k + 1, pile=pile, target_y=y, steps=steps)
-                if recorder is not None:
-                    rec["recording"] = str(recorder.end(rec))
-                f.write(json.dumps(rec) + "\n")
-                f.flush()
-                os.fsync(f.fileno())
-                recs.append(rec)
+        for item in ledger.todo():
+            t0 = time.perf_counter()
+            for rec in session.run(item):
+                ledger.append(rec)
                 if bar is not None:
                     bar.update(1)
+            ledger.log(item, executor="serial", worker=f"{socket.gethostname()}:{os.getpid()}",
+                       wall_s=round(time.perf_counter() - t0, 3))
+            ledger.drain()
     finally:
         if bar is not None:
             bar.close()
-        env.close()
-    return recs
+        session.close()
 
 
 # ---- the metrics table ------------------------------------------------------------------------------------
@@ -233,8 +376,8 @@ def write_figures(recs: list[dict], out: Path, piles: list[str], loadings_per_pi
     return paths
 
 
-def evaluate(cfg: EvalConfig, recorder=None) -> dict:
-    recs = run_protocol(cfg, recorder)
+def evaluate(cfg: EvalConfig, recorder=None, ray=None) -> dict:
+    recs = run_protocol(cfg, recorder, ray)
     out = Path(cfg.out_dir)
     title = f"{cfg.positions} + {cfg.ma}"
     m = metrics(recs)

@@ -192,3 +192,42 @@ class ToyAlc:
 
 def make_toy_alc(config_path: str | None = None) -> ToyAlc:
     return ToyAlc()
+
+
+class KillOnce:
+    """A loading controller that runs another one (default the ALC) and SIGKILLs its own process at control step
+    `at_step` of the first loading it drives, once: it writes its pid to `marker` first, and does nothing where
+    the marker exists. A fault injector for the Ray tests (tests/hrl/test_ray.py): a worker dying mid-loading."""
+
+    def __init__(self, marker: str, spec: str = "alc", at_step: int = 5):
+        from hrl.controllers import load_loading_controller
+        self.marker, self.at_step, self.inner, self.t = marker, at_step, load_loading_controller(spec), 0
+
+    def bind(self, env):
+        if hasattr(self.inner, "bind"):
+            self.inner.bind(env)
+        return self
+
+    def reset(self, target_y: float) -> None:
+        self.t = 0
+        self.inner.reset(target_y)
+
+    def act(self, obs) -> np.ndarray:
+        self.t += 1
+        if self.t == self.at_step:
+            import os
+            import signal
+            try:
+                fd = os.open(self.marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+            except FileExistsError:
+                fd = None
+            if fd is not None:
+                os.write(fd, str(os.getpid()).encode())
+                os.fsync(fd)
+                os.close(fd)
+                os.kill(os.getpid(), signal.SIGKILL)
+        return self.inner.act(obs)
+
+
+def make_kill_once(marker: str) -> KillOnce:
+    return KillOnce(marker)

@@ -18,8 +18,11 @@ bound handling. Per generation g:
 
   with `--objective productivity` the per-loading mass is divided by its duration (t/s);
 * the candidates (and the incumbent) are evaluated in parallel by `--workers` worker processes
-  (default: the machine's cores), each one Taichi thread (`LHD_TI_THREADS=1`) with its own
-  world built once;
+  (default: the machine's cores), or by Ray workers with `--ray [ADDRESS]` (hrl/distributed.py,
+  docs/ray.md), each one Taichi thread (`LHD_TI_THREADS=1`) with its own world built once;
+* each finished evaluation is appended to `--state`.jobs.jsonl (fsynced) and the generation's
+  candidates are saved with the state before any is evaluated: a run killed mid-generation and
+  resumed evaluates only the candidates that had not finished;
 * after each generation the whole state (the pickled CMA object, the incumbent, the history, the
   arguments) is written atomically to `--state`; `--resume` continues from it (the arguments of
   the first run are kept, `--generations` may be raised).
@@ -169,6 +172,30 @@ def _save_state(path: str, state: dict) -> None:
     os.replace(tmp, path)
 
 
+def _append_job(path: str, gen: int, key, recs: list[dict], dt: float) -> None:
+    """One finished evaluation of the current generation (fsynced): a killed run keeps it."""
+    with open(path, "a") as f:
+        f.write(json.dumps({"gen": gen, "key": key, "recs": recs, "wall_s": dt},
+                           default=lambda o: o.item() if hasattr(o, "item") else str(o)) + "\n")  # numpy scalars
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def _done_jobs(path: str, gen: int, jobs: list) -> dict:
+    """The evaluations of generation `gen` already in `path` (a torn last line is skipped)."""
+    keys, out = {j[0] for j in jobs}, {}
+    if os.path.exists(path):
+        with open(path) as f:
+            for line in f:
+                try:
+                    d = json.loads(line)
+                except json.JSONDecodeError:
+                    continue
+                if d.get("gen") == gen and d.get("key") in keys:
+                    out[d["key"]] = (d["recs"], d["wall_s"])
+    return out
+
+
 def _summary(recs: list[dict]) -> dict:
     m = np.array([r["mass"] for r in recs]) / 1e3
     d = np.array([r["duration"] for r in recs])
@@ -199,6 +226,8 @@ def parse_args(argv):
     p.add_argument("--out", default="runs/tune_alc/alc_tuned.yaml")
     p.add_argument("--resume", action="store_true", help="continue from --state")
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="env config overrides")
+    from hrl.distributed import add_ray_arguments
+    add_ray_arguments(p)
     a = p.parse_args(argv)
     if a.popsize < 8:
         p.error("--popsize must be >= 8")
@@ -221,9 +250,12 @@ def main(argv: list[str]) -> int:
             raise SystemExit(f"--resume: no state file {a.state}")
         with open(a.state, "rb") as f:
             st = pickle.load(f)
-        gens = a.generations
+        gens, ray_now = a.generations, {"ray": a.ray, "ray_workers": a.ray_workers}
+        if a.workers:
+            ray_now["workers"] = a.workers
+        # the plan is the first run's; the executor (--ray; --workers when given) is this command's
         a = argparse.Namespace(**{**vars(st["args"]), "generations": max(gens, st["args"].generations),
-                                  "resume": True})
+                                  "resume": True, **ray_now})
         print(f"tune-alc: resuming at generation {st['gen']} of {a.generations}", file=sys.stderr, flush=True)
     else:
         if os.path.exists(a.state):
@@ -236,21 +268,47 @@ def main(argv: list[str]) -> int:
     log_path = a.log or os.path.join(os.path.dirname(os.path.abspath(a.state)), "evaluations.jsonl")
     ov = parse_overrides(a.set)
     ov.setdefault("pile", {})["loadings_per_pile"] = 1_000_000  # the plan replaces the piles itself
-    workers = a.workers or (os.cpu_count() or 1)
-    ctx = mp.get_context("spawn")
-    pool = ctx.Pool(workers, initializer=_worker_init, initargs=(a.config, ov)) if workers > 1 else None
-    if pool is None:
-        _worker_init(a.config, ov)
+    from hrl.distributed import RayUnavailable, ray_options
+    try:
+        ray_opts = ray_options(a)
+    except RayUnavailable as e:
+        raise SystemExit(f"tune-alc: {e}") from None
+    pool = None
+    if ray_opts is not None:
+        from hrl.distributed import RayJobs
+        try:
+            pool = RayJobs(a.config, ov, **ray_opts)
+        except RayUnavailable as e:
+            raise SystemExit(f"tune-alc: {e}") from None
+    else:
+        workers = a.workers or (os.cpu_count() or 1)
+        if workers > 1:
+            pool = mp.get_context("spawn").Pool(workers, initializer=_worker_init, initargs=(a.config, ov))
+        else:
+            _worker_init(a.config, ov)
+    jobs_path = a.state + ".jobs.jsonl"
     es, inc = st["es"], st["incumbent"]
     try:
         while st["gen"] < a.generations and not es.stop().get("maxiter"):
             g, t0 = st["gen"], time.perf_counter()
             plan = generation_plan(g, a.seed, a.piles, a.loadings)
-            X = es.ask()
+            if (st.get("pending") or {}).get("gen") == g:  # a run killed in this generation: the same candidates
+                X = st["pending"]["X"]
+            else:  # asked and saved before any is evaluated, so that a restart evaluates these, not new ones
+                X = es.ask()
+                st["pending"] = {"gen": g, "X": X}
+                _save_state(a.state, st)
             jobs = [(i, from_unit(x, st["base"]), plan, a.loadings) for i, x in enumerate(X)]
             jobs.append(("incumbent", inc["params"], plan, a.loadings))
-            results = dict((k, (r, dt)) for k, r, dt in
-                           (pool.imap_unordered(_evaluate, jobs) if pool else map(_evaluate, jobs)))
+            results = _done_jobs(jobs_path, g, jobs)  # evaluations finished before a kill are not redone
+            todo = [j for j in jobs if j[0] not in results]
+            if len(todo) < len(jobs):
+                print(f"tune-alc: generation {g}: {len(jobs) - len(todo)} of {len(jobs)} evaluations kept from the "
+                      f"killed run", file=sys.stderr, flush=True)
+            run = pool.imap_unordered(_evaluate, todo) if pool else map(_evaluate, todo)
+            for k, r, dt in run:
+                _append_job(jobs_path, g, k, r, dt)
+                results[k] = (r, dt)
             errs = [r[0][0]["error"] for r in results.values() if r[0] and "error" in r[0][0]]
             if len(errs) == len(jobs):  # every evaluation crashed (a broken checkout, not the candidates)
                 raise SystemExit(f"tune-alc: every evaluation of generation {g} crashed ({errs[0]}); "
@@ -277,13 +335,15 @@ def main(argv: list[str]) -> int:
             st["history"].append({"gen": g, "best": round(scores[best], 4), "median": round(float(np.median(scores)), 4),
                                   "incumbent_on_gen": round(inc_score, 4), "replaced": bool(replaced),
                                   "sigma": float(es.sigma), "wall_s": round(dt, 1)})
-            st["gen"] = g + 1
+            st["gen"], st["pending"] = g + 1, None
             _save_state(a.state, st)
+            if os.path.exists(jobs_path):
+                os.unlink(jobs_path)
             print(json.dumps(st["history"][-1]), file=sys.stderr, flush=True)
     finally:
         if pool is not None:
             pool.terminate()
-            pool.join()
+            pool.join()  # (RayJobs: the workers are killed)
     write_config(a, st)
     out = {"tune": "alc", "out": a.out, "generations": st["gen"], "incumbent_score": round(float(np.mean(inc["scores"])), 4),
            "incumbent_evaluations": len(inc["scores"]), **_summary(inc["recs"])}
