@@ -28,10 +28,18 @@ class BoxPart:
     half_extents: tuple[float, float, float]
     quat: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
     name: str = ""
+    #: optional bevel: a plane (nx, ny, nz, offset) in the part's own frame (unit normal); the
+    #: part's points q with n.q > offset are cut off (a sharpened edge: box and half-space)
+    clip: tuple[float, float, float, float] | None = None
 
     def __post_init__(self) -> None:
         if len(self.center) != 3 or len(self.half_extents) != 3 or len(self.quat) != 4:
             raise ValueError(f"BoxPart '{self.name}': center/half_extents need 3 values, quat 4")
+        if self.clip is not None:
+            if len(self.clip) != 4 or not all(np.isfinite(self.clip)):
+                raise ValueError(f"BoxPart '{self.name}': clip needs 4 finite values (nx, ny, nz, offset), got {self.clip}")
+            if abs(float(np.linalg.norm(self.clip[:3])) - 1.0) > 1e-6:
+                raise ValueError(f"BoxPart '{self.name}': clip normal must be a unit vector, got {self.clip[:3]}")
         if not all(np.isfinite(self.center)) or not all(np.isfinite(self.quat)):
             raise ValueError(f"BoxPart '{self.name}': non-finite center or quat")
         if not all(h > 0 and np.isfinite(h) for h in self.half_extents):

@@ -231,7 +231,7 @@ class CoupledWorld:
             t += 0.1
         state = self.save_pile(i)
         CACHE_DIR.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp.npz")
+        tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")  # per process (parallel workers)
         np.savez_compressed(tmp, **state)
         os.replace(tmp, path)
         return state

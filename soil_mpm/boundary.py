@@ -78,20 +78,27 @@ class BoundaryMixin:
             dout = ti.max(d, 0.0)
             dmax = ti.max(d[0], ti.max(d[1], d[2]))
             sd = dout.norm() + ti.min(dmax, 0.0)
-            if sd < best:
-                best = sd
-                nl = ti.Vector([0.0, 0.0, 0.0])
-                if dmax > 0:
-                    for a in ti.static(range(3)):
-                        nl[a] = dout[a] * (1.0 if q[a] >= 0 else -1.0)
-                    nl = nl / ti.max(nl.norm(), 1e-12)
+            cp = self.part_clip[k]
+            cn = ti.Vector([cp[0], cp[1], cp[2]])
+            sc = cn.dot(q) - cp[3]  # the bevel's half-space: the part is the box cut by it
+            if ti.max(sd, sc) < best:
+                nl = cn
+                if sc > sd:
+                    best = sc
                 else:
-                    ax = 0
-                    if d[1] > d[ax]:
-                        ax = 1
-                    if d[2] > d[ax]:
-                        ax = 2
-                    nl[ax] = 1.0 if q[ax] >= 0 else -1.0
+                    best = sd
+                    nl = ti.Vector([0.0, 0.0, 0.0])
+                    if dmax > 0:
+                        for a in ti.static(range(3)):
+                            nl[a] = dout[a] * (1.0 if q[a] >= 0 else -1.0)
+                        nl = nl / ti.max(nl.norm(), 1e-12)
+                    else:
+                        ax = 0
+                        if d[1] > d[ax]:
+                            ax = 1
+                        if d[2] > d[ax]:
+                            ax = 2
+                        nl[ax] = 1.0 if q[ax] >= 0 else -1.0
                 nrm = R @ nl
         return best, nrm
 

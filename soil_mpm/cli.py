@@ -184,9 +184,13 @@ def figures(study: str, r: dict) -> list[tuple[str, float, float | None, str, bo
         return [("repose angle [deg]", ang, phi, "phi-7 <= angle <= phi+1 (c = 0)",
                  bool(math.isfinite(ang) and phi - 7.0 <= ang <= phi + 1.0) if r.get("cohesion_pa", 0.0) == 0 else None)]
     if study == "blade":
-        return [("horizontal force [N]", r["horizontal_force_n"], r["fee_horizontal_force_n"],
-                 "within a factor 1.5 of the FEE (Reece 1964)", 1 / 1.5 <= r["ratio_horizontal"] <= 1.5),
-                ("vertical force [N] (down +)", r["vertical_force_n"], r["fee_vertical_force_n"], "", None),
+        rq = r["ratio_horizontal_surcharged"]
+        return [("horizontal force [N]", r["horizontal_force_n"], r["fee_surcharged_horizontal_force_n"],
+                 "within a factor 1.5 of the FEE with the measured heap as surcharge (Reece 1964; McKyes 1985)",
+                 1 / 1.5 <= rq <= 1.5),
+                ("vertical force [N] (down +)", r["vertical_force_n"], r["fee_surcharged_vertical_force_n"], "", None),
+                ("horizontal force, FEE without surcharge [N]", r["horizontal_force_n"], r["fee_horizontal_force_n"], "", None),
+                ("surcharge of the heaped soil [Pa]", r["surcharge_pa"], None, "", None),
                 ("cut depth after settling [m]", r["cut_depth_m"], None, "", None),
                 ("inertia fraction", r["inertia_fraction"], None, "< 0.1 (quasi-static)", r["inertia_fraction"] < 0.1)]
     return [("max rel. error of sigma_zz", r["max_rel_error"], 0.0, "< 5 % (rho*g*z)", r["max_rel_error"] < 0.05),
@@ -224,8 +228,10 @@ def _plots(study: str, r: dict, kw: dict, out: Path) -> list[str]:
         xh, f = np.asarray(r["travel_m"]), np.asarray(r["force_history_n"])
         ax.plot(xh, f[:, 0], label="horizontal (resisting travel)")
         ax.plot(xh, f[:, 2], label="vertical (down +)")
-        ax.axhline(r["fee_horizontal_force_n"], color="tab:blue", ls="--", lw=1, label="FEE horizontal")
-        ax.axhline(r["fee_vertical_force_n"], color="tab:orange", ls="--", lw=1, label="FEE vertical")
+        ax.axhline(r["fee_horizontal_force_n"], color="tab:blue", ls=":", lw=1, label="FEE horizontal, q = 0")
+        ax.axhline(r["fee_surcharged_horizontal_force_n"], color="tab:blue", ls="--", lw=1,
+                   label="FEE horizontal, measured heap q")
+        ax.axhline(r["fee_surcharged_vertical_force_n"], color="tab:orange", ls="--", lw=1, label="FEE vertical, q")
         ax.axvspan(0.5 * xh.max(), xh.max(), color="0.9", zorder=0, label="averaged (steady) window")
         ax.set_xlabel("blade displacement [m]"); ax.set_ylabel("force [N]"); ax.legend(fontsize=7)
         ax.set_title("blade: force against displacement", fontsize=9)

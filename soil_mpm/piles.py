@@ -143,7 +143,7 @@ def save_pile(solver, env: int, path, shape: str, generation: int = 0, seed: int
     if extra:
         meta.update(extra)
     st = pile_state(solver, env)
-    tmp = path.with_suffix(".tmp.npz")
+    tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")  # per process: parallel settlers do not collide
     np.savez_compressed(tmp, meta=json.dumps(meta), **{k: v.astype(np.float32 if k != "state" else np.int32) for k, v in st.items()})
     tmp.replace(path)
     return path

@@ -236,14 +236,24 @@ def blade_cutting(width: float, depth: float, rake_deg: float, friction_deg: flo
     leaning back), its tip `depth` below the bed surface. It starts embedded (the bed above
     the cut only ahead of its face), the bed settles against it, then it travels `travel`
     (default 2*depth); the steady forces are the means over the second half of the travel,
-    after the first failure wedge has formed and before the material heaped ahead of the
-    blade adds a surcharge the FEE (q = 0) does not count (the full history is returned).
-    Soil-tool friction delta = atan(tool_friction). The FEE is evaluated at the settled cut
-    depth (`cut_depth_m`).
+    after the first failure wedge has formed (the full history is returned). The plate's end
+    below its tip is bevelled off horizontally: a sharp cutting edge, as the FEE's blade (a
+    blunt end face of a raked plate pushes forward and down into the bed under the cut: 18 %
+    more force at 60 deg, measured).
+
+    The cut soil does not leave: it rides up the blade and heaps over the failure wedge, and
+    the force grows with travel (at 60 deg rake it doubles over the travel). The FEE counts
+    that heap as a surcharge q on the wedge's top surface (from the blade face at the bed
+    surface to the rupture plane's exit); q is measured after every step as the weight of the
+    particles above the bed surface over that stretch, and the FEE with the steady window's
+    mean q is the reference (`fee_surcharged_*`; McKyes 1985, the q term). Soil-tool friction
+    delta = atan(tool_friction). The FEE is evaluated at the settled cut depth (`cut_depth_m`).
 
     Returns `horizontal_force_n` (resisting travel), `vertical_force_n` (downwards positive),
     `fee_horizontal_force_n`, `fee_vertical_force_n` (the earthmoving equation for the same
-    case, no adhesion, no surcharge) and the force history.
+    case, no adhesion, no surcharge), `fee_surcharged_horizontal_force_n`,
+    `fee_surcharged_vertical_force_n` and `surcharge_pa` (with the measured heap),
+    the force and surcharge histories.
     """
     for name, v in (("width", width), ("depth", depth), ("speed", speed)):
         if not (math.isfinite(v) and v > 0):
@@ -277,8 +287,12 @@ def blade_cutting(width: float, depth: float, rake_deg: float, friction_deg: flo
     tb = 0.5 * s
     center_local = 0.5 * L_b * u - 0.5 * tb * n            # the face plane passes through the tip
     Rm = np.column_stack([u, [0.0, -1.0, 0.0], n])         # part axes: x -> u, y -> -y, z -> n (right-handed)
+    # the plate's end below the tip is bevelled off by the horizontal plane through the tip: a
+    # sharp cutting edge (the FEE's blade) instead of a blunt end face pushing forward-down
+    nc = Rm.T @ np.array([0.0, 0.0, -1.0])
     part = BoxPart(center=tuple(center_local), half_extents=(0.5 * L_b, 0.5 * th + s, 0.5 * tb),
-                   quat=_quat_from_matrix(Rm), name="blade")
+                   quat=_quat_from_matrix(Rm), name="blade",
+                   clip=(*map(float, nc), float(center_local[2])))
     solver.set_tool_geometry(ToolGeometry(parts=(part,)))
     ident = (0.0, 0.0, 0.0, 1.0)
     solver.set_tool_state(tip0, ident, np.zeros(3), np.zeros(3), env=0)
@@ -291,21 +305,38 @@ def blade_cutting(width: float, depth: float, rake_deg: float, friction_deg: flo
     v = np.array([speed, 0.0, 0.0])
     chunk = 0.05
     steps = int(math.ceil(travel / speed / chunk))
-    hist_x, hist_f = [], []
+    delta_deg = math.degrees(math.atan(tool_friction))
+    ref0 = fee(width, depth_eff, rake_deg, friction_deg, density, cohesion_pa=cohesion_pa, tool_friction_deg=delta_deg)
+    # the wedge's top surface: from the blade face at the bed surface to the rupture plane's exit
+    top_back = depth_eff / math.tan(beta)
+    top_front = depth_eff / math.tan(math.radians(ref0.rupture_angle_deg))
+    pm = solver.particle_mass(0)
+    hist_x, hist_f, hist_q = [], [], []
     for k in range(steps):
         solver.set_tool_state(tip0 + v * (k * chunk), ident, v, np.zeros(3), env=0)
         r = solver.step(chunk)
         hist_x.append((k + 0.5) * chunk * speed)
         hist_f.append(r.force[0].copy())
-    hist_x, hist_f = np.asarray(hist_x), np.asarray(hist_f)
+        # surcharge: the weight of the soil heaped above the bed surface over the wedge's top
+        # (the cut soil rides up the blade and heaps ahead of it; the FEE's q)
+        xt = tip0[0] + speed * (k + 1) * chunk
+        xp = solver.positions(0)
+        over = (xp[:, 2] > surf) & (xp[:, 0] > xt - top_back - 0.5 * s) & (xp[:, 0] < xt + top_front)
+        hist_q.append(float(over.sum()) * pm * G / (th * (top_back + top_front)))
+    hist_x, hist_f, hist_q = np.asarray(hist_x), np.asarray(hist_f), np.asarray(hist_q)
     scale = width / th
     steady = hist_x > 0.5 * travel
     fh = float(-hist_f[steady, 0].mean() * scale)
     fv = float(-hist_f[steady, 2].mean() * scale)
-    ref = fee(width, depth_eff, rake_deg, friction_deg, density, cohesion_pa=cohesion_pa,
-              tool_friction_deg=math.degrees(math.atan(tool_friction)))
+    q = float(hist_q[steady].mean())
+    ref_q = fee(width, depth_eff, rake_deg, friction_deg, density, cohesion_pa=cohesion_pa,
+                tool_friction_deg=delta_deg, surcharge_pa=q)
+    ref = ref0
     return {"horizontal_force_n": fh, "vertical_force_n": fv, "fee_horizontal_force_n": ref.horizontal_force_n,
             "fee_vertical_force_n": ref.vertical_force_n, "ratio_horizontal": fh / ref.horizontal_force_n,
+            "surcharge_pa": q, "fee_surcharged_horizontal_force_n": ref_q.horizontal_force_n,
+            "fee_surcharged_vertical_force_n": ref_q.vertical_force_n,
+            "ratio_horizontal_surcharged": fh / ref_q.horizontal_force_n, "surcharge_history_pa": hist_q,
             "cut_depth_m": depth_eff, "travel_m": hist_x, "force_history_n": -hist_f * scale, "dx": solver.dx,
             "inertia_fraction": density * speed ** 2 * depth * width / max(ref.horizontal_force_n, 1e-9)}
 

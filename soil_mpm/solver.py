@@ -187,6 +187,7 @@ class MPMSolver(BoundaryMixin, ZoneMixin):
         self.part_c = ti.Vector.field(3, ti.f32, shape=self.MAXP)
         self.part_R = ti.Matrix.field(3, 3, ti.f32, shape=self.MAXP)
         self.part_h = ti.Vector.field(3, ti.f32, shape=self.MAXP)
+        self.part_clip = ti.Vector.field(4, ti.f32, shape=self.MAXP)  # bevel plane (n, offset); offset 1e9: none
         self.edge_local = ti.Vector.field(3, ti.f32, shape=2)
         self.has_edge = ti.field(ti.i32, shape=())
         self.tool_on = ti.field(ti.i32, shape=E)
@@ -430,8 +431,12 @@ class MPMSolver(BoundaryMixin, ZoneMixin):
         c = np.zeros((self.MAXP, 3), np.float32)
         R = np.tile(np.eye(3, dtype=np.float32), (self.MAXP, 1, 1))
         h = np.zeros((self.MAXP, 3), np.float32)
+        clip = np.tile(np.array([0.0, 0.0, 1.0, 1e9], np.float32), (self.MAXP, 1))
         for i, p in enumerate(tool.parts):
             c[i], R[i], h[i] = p.center, quat_to_matrix(p.quat), p.half_extents
+            if p.clip is not None:
+                clip[i] = p.clip
+        self.part_clip.from_numpy(clip)
         self.part_c.from_numpy(c)
         self.part_R.from_numpy(R)
         self.part_h.from_numpy(h)

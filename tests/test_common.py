@@ -71,3 +71,11 @@ def test_command_line_overrides_parse_to_nested_typed_dict():
         parse_overrides(["novalue"])
     with pytest.raises(ConfigError, match="already set"):
         parse_overrides(["a=1", "a.b=2"])
+
+
+def test_box_part_bevel_needs_a_unit_normal_and_four_finite_values():
+    from lhd_common.geometry import BoxPart
+    BoxPart((0, 0, 0), (1, 1, 1), clip=(0.0, 0.0, -1.0, 0.0))
+    for bad in ((0.0, 0.0, 2.0, 0.0), (0.0, 0.0, 1.0), (0.0, 0.0, 1.0, float("nan"))):
+        with pytest.raises(ValueError, match="clip"):
+            BoxPart((0, 0, 0), (1, 1, 1), clip=bad, name="lip")
