@@ -34,7 +34,7 @@ demo: venv
 	$(BIN)/lhd demo --out $(OUT)
 
 test: venv
-	$(BIN)/python -m pytest -q tests
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile tests
 
 bench: venv
 	$(BIN)/lhd bench soil

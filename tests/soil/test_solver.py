@@ -406,3 +406,28 @@ def test_stress_update_returns_onto_the_surface_coaxially(solver):
     assert np.all(np.abs(f[yielding]) < 2e-4 * scale[yielding] + 1.0), "returned stress off the yield surface"
     comm = np.linalg.norm(o @ M - M @ o, axis=(1, 2)) / (np.linalg.norm(M, axis=(1, 2)) * np.linalg.norm(o, axis=(1, 2)))
     assert comm[yielding].max() < 1e-4, "the return rotated the principal directions"
+
+
+def test_dilating_rock_past_the_loose_ratio_carries_no_stress_and_its_volume_is_held(fresh, block):
+    """The start-of-loading blow-ups (docs/soil_mpm.md): grains separating at the tension apex
+    grew J without bound and their p_vol*J-weighted stress threw the nodes they touched. A block
+    at the apex stress (J = 2.5), expanding at 8/s in every direction (J would pass 25 within
+    0.1 s), must stop at J = material.loose_volume_ratio with zero stress there."""
+    s = fresh
+    s.set_sleeping(False)
+    s.set_material(0, cohesion=6000.0, friction_angle_deg=50.0)
+    x = block(s, (1.4, -0.5, 0.6), (2.6, 0.5, 1.4))
+    c = x.mean(axis=0)
+    v = 8.0 * (x - c)
+    apex = 6000.0 / math.tan(math.radians(50.0))  # tension +
+    stress = np.tile(np.eye(3) * apex, (len(x), 1, 1))
+    s.set_particles(0, x, v, stress, np.full(len(x), 2.5))
+    j_loose = s.cfg.material.loose_volume_ratio
+    for _ in range(2):
+        s.step(0.05)
+    d = s.export(0)
+    assert np.all(np.isfinite(d["x"])) and np.all(np.isfinite(d["stress"]))
+    assert d["J"].max() <= j_loose * (1 + 1e-6)
+    loose = d["J"] >= j_loose * (1 - 1e-6)
+    assert loose.mean() > 0.5  # most of the block did dilate to the cap (the test exercises it)
+    assert np.abs(d["stress"][loose]).max() == 0.0
