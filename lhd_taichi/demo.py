@@ -58,8 +58,8 @@ def main(argv: list[str]) -> int | None:
         p.error(f"unknown --field '{a.field}' (known: {', '.join(FIELDS)})")
     if a.camera not in CAMERAS:
         p.error(f"unknown --camera '{a.camera}' (known: {', '.join(CAMERAS)})")
-    import imageio.v2 as imageio
     import numpy as np
+    from PIL import Image
     from tqdm import tqdm
 
     from lhd_common.config import CONFIG_DIR, ConfigError
@@ -67,7 +67,7 @@ def main(argv: list[str]) -> int | None:
     from .config import load_env_config
     from .envs import MuckingEnv
     from .recording import LoadingRecorder
-    from .render import FrameRenderer, depth_png, mp4_frame_count, write_mp4
+    from .render import FrameRenderer, Mp4Writer, depth_png, ffmpeg_exe, mp4_frame_count, write_mp4
 
     out = Path(a.out)
     (out / "frames").mkdir(parents=True, exist_ok=True)
@@ -92,8 +92,11 @@ def main(argv: list[str]) -> int | None:
     print(f"lhd demo: {name}, {a.loadings} loadings from a convex pile, density "
           f"{cfg.pile.eval_density if cfg.evaluation else cfg.pile.density:.0f} kg/m^3; output {out}/", flush=True)
     t0 = time.perf_counter()
+    timing = {}
     env = MuckingEnv(cfg, seed=a.seed)
     env.reset_pile(pile_shape="convex", seed=a.seed)
+    timing["setup_s"] = time.perf_counter() - t0  # world, pile (built and settled on a first run, then cached)
+    t_sim = time.perf_counter()
     w, h = (int(v) for v in a.size.lower().split("x"))
     yrange = (-cfg.target_y_range, cfg.target_y_range)
     # the controllers are resolved by hrl's spec strings (the demo is the one place lhd_taichi uses hrl)
@@ -153,23 +156,47 @@ def main(argv: list[str]) -> int | None:
                    f"{rec['energy'] / 1e6:>11.3f} {rec['position_error']:>12.3f} {'yes' if rec['failure'] else 'no'}",
                    file=sys.stdout)
     bar.close()
+    timing["simulation_s"] = time.perf_counter() - t_sim  # the loadings (soil, vehicle, controllers, recording)
+    t_r = time.perf_counter()
     renderer = FrameRenderer(env.world.drift, w, h, backend=a.renderer, field=a.field, camera=a.camera)
+    timing["renderer_init_s"] = time.perf_counter() - t_r
     if renderer.backend != "open3d":
         print(f"lhd demo: Open3D offscreen rendering unavailable ({renderer.error}); using matplotlib", flush=True)
     for old in (out / "frames").glob("frame_*.png"):
         old.unlink()
+    # each frame goes to its PNG and straight into the MP4 encoder (ffmpeg runs beside the renderer)
+    fps = max(1, round(16 / a.frame_every))
+    writer, mp4 = (Mp4Writer(out / "demo.mp4", fps=fps), None) if ffmpeg_exe() else (None, None)
+    per_frame = []
     for f, (fr, title, mpa) in enumerate(tqdm(scenes, desc="rendering", unit="frame", file=sys.stderr)):
+        t_f = time.perf_counter()
         img = renderer.render_frame(fr, title=title, mpa_depth=mpa, capacity=cfg.capacity)
-        imageio.imwrite(out / "frames" / f"frame_{f:05d}.png", img)
-    mp4 = write_mp4(out / "frames", "frame_%05d.png", out / "demo.mp4", fps=max(1, round(16 / a.frame_every)))
+        per_frame.append(time.perf_counter() - t_f)
+        Image.fromarray(img).save(out / "frames" / f"frame_{f:05d}.png", compress_level=1)
+        if writer is not None:
+            writer.write(img)
+    if writer is not None:
+        try:
+            mp4 = writer.close()
+        except Exception as e:  # an encoder without libx264: assemble the PNGs with whatever ffmpeg can
+            print(f"lhd demo: streaming the MP4 failed ({type(e).__name__}: {e}); assembling the PNGs", flush=True)
+            mp4 = None
+        if mp4 is None:
+            mp4 = write_mp4(out / "frames", "frame_%05d.png", out / "demo.mp4", fps=fps)
+    timing["render_s"] = time.perf_counter() - t_r
+    if per_frame:
+        timing["render_frame_s"] = {"first": per_frame[0], "median": float(np.median(per_frame)), "max": max(per_frame)}
+    timing = {k: (round(v, 2) if isinstance(v, float) else {kk: round(vv, 3) for kk, vv in v.items()})
+              for k, v in timing.items()}
     summary = {"controller": name, "ma": ma_spec, "positions": pos_spec, "renderer": renderer.backend, "renderer_error": renderer.error,
-               "field": a.field, "camera": a.camera, "frames": frame, "mp4": mp4,
+               "field": a.field, "camera": a.camera, "size": [w, h], "frames": frame, "mp4": mp4,
                "mp4_frames": mp4_frame_count(mp4) if mp4 else 0, "recordings": [str(p) for p in recorder.paths],
-               "wall_s": round(time.perf_counter() - t0, 1), "loadings": recs}
+               "wall_s": round(time.perf_counter() - t0, 1), "timing": timing, "loadings": recs}
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     ok = [r for r in recs if not r["failure"]]
     print(f"lhd demo: mean mass {np.mean([r['mass'] for r in recs]) / 1e3:.2f} t over {len(recs)} loadings "
           f"({len(recs) - len(ok)} failed); frames {frame} ({renderer.backend}), video {mp4 or 'not written (no ffmpeg)'}; "
-          f"{summary['wall_s']:.0f} s", flush=True)
+          f"{summary['wall_s']:.0f} s (setup {timing['setup_s']:.0f} s, loadings {timing['simulation_s']:.0f} s, "
+          f"rendering {timing['render_s']:.0f} s)", flush=True)
     env.close()
     return 0

@@ -262,24 +262,33 @@ def drift_mesh(o3d, drift):
     return mesh
 
 
+def _part_group(kind: str) -> str:
+    return "wheel" if kind == "wheel" else ("bucket" if kind == "bucket" else "frame")
+
+
+def part_mesh(o3d, he, kind: str):
+    """One loader part in its own frame (centred at the origin): a box of half extents `he`, or
+    for a wheel a cylinder with its axle along y."""
+    he = np.asarray(he, float)
+    if kind == "wheel":
+        m = o3d.geometry.TriangleMesh.create_cylinder(radius=float(he[0]), height=float(2 * he[1]), resolution=28)
+        m.rotate(np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]]), center=np.zeros(3))  # axis z -> y
+    else:
+        m = o3d.geometry.TriangleMesh.create_box(*(2 * he))
+        m.translate(-he)
+    return m
+
+
 def vehicle_meshes(o3d, boxes, kinds) -> dict:
     """The loader as meshes grouped by kind ('frame', 'bucket', 'wheel'), shading baked in."""
     groups = {"frame": o3d.geometry.TriangleMesh(), "bucket": o3d.geometry.TriangleMesh(),
               "wheel": o3d.geometry.TriangleMesh()}
     for j, (c, Rm, he) in enumerate(boxes):
         kind = kinds[j] if kinds and j < len(kinds) else "frame"
-        he = np.asarray(he, float)
-        if kind == "wheel":
-            m = o3d.geometry.TriangleMesh.create_cylinder(radius=float(he[0]), height=float(2 * he[1]), resolution=28)
-            m.rotate(np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]]), center=np.zeros(3))  # axis z -> y
-            g = "wheel"
-        else:
-            m = o3d.geometry.TriangleMesh.create_box(*(2 * he))
-            m.translate(-he)
-            g = "bucket" if kind == "bucket" else "frame"
+        m = part_mesh(o3d, he, kind)
         m.rotate(np.asarray(Rm, float), center=np.zeros(3))
         m.translate(np.asarray(c, float))
-        groups[g] += m
+        groups[_part_group(kind)] += m
     for g, m in groups.items():
         m.compute_vertex_normals()
         n = np.asarray(m.vertex_normals)
@@ -323,6 +332,64 @@ def update_scene(o3d, sc, frame: dict, field: str, mats: dict) -> None:
         for key in ("frame", "bucket", "wheel"):
             if len(g[key].vertices):
                 sc.add_geometry(f"v_{key}", g[key], mats["mesh"])
+
+
+class LiveScene:
+    """The frame-dependent geometry of an offscreen Open3DScene, updated with as little work as
+    measured to matter: the particles (outside / inside the bucket) as two point clouds whose
+    buffers are overwritten each frame (`Scene.update_geometry`; a cloud is re-created only when a
+    frame has more particles than its capacity), the loader as three meshes (frames and boom,
+    bucket, wheels) re-made each frame. One mesh per loader part moved by set_geometry_transform
+    was tried: 20 renderables made a frame cost 1.8 s of CPU instead of 0.2 s on llvmpipe.
+    `update_scene` (remove and re-add everything) is what the interactive viewer uses."""
+
+    def __init__(self, o3d, sc, mats: dict):
+        self.o3d, self.sc, self.mats = o3d, sc, mats
+        R = o3d.visualization.rendering
+        self.flags = R.Scene.UPDATE_POINTS_FLAG | R.Scene.UPDATE_COLORS_FLAG
+        self.cap = {}
+
+    def _points(self, name: str, x: np.ndarray, col: np.ndarray, mat) -> None:
+        o3d, sc = self.o3d, self.sc
+        n = len(x)
+        if n == 0:
+            if sc.has_geometry(name):
+                sc.show_geometry(name, False)
+            return
+        cap = self.cap.get(name, 0)
+        if n > cap:
+            cap = max(256, int(1.15 * n))
+        P = np.empty((cap, 3), np.float32)
+        C = np.empty((cap, 3), np.float32)
+        P[:n], C[:n] = x, col
+        P[n:], C[n:] = x[0], col[0]  # unused slots: copies of the first point (drawn on top of it)
+        pc = o3d.t.geometry.PointCloud(o3d.core.Tensor(P))
+        pc.point.colors = o3d.core.Tensor(C)
+        if cap != self.cap.get(name, 0):
+            if sc.has_geometry(name):
+                sc.remove_geometry(name)
+            sc.add_geometry(name, pc, mat)
+            sc.scene.set_geometry_culling(name, False)  # the buffers change; the first AABB would go stale
+            self.cap[name] = cap
+        else:
+            sc.scene.update_geometry(name, pc, self.flags)
+        sc.show_geometry(name, True)
+
+    def update(self, frame: dict, field: str) -> None:
+        x = np.asarray(frame["px"], np.float32)
+        col = frame_colors(frame, field).astype(np.float32)
+        inb = np.asarray(frame.get("in_bucket", np.zeros(len(x), bool)), bool)
+        self._points("soil", x[~inb], col[~inb], self.mats["pts"])
+        self._points("load", x[inb], col[inb], self.mats["load"])
+        for key in ("frame", "bucket", "wheel"):
+            if self.sc.has_geometry(f"v_{key}"):
+                self.sc.remove_geometry(f"v_{key}")
+        boxes = list(zip(frame["box_c"], frame["box_R"], frame["box_he"]))
+        if boxes:
+            g = vehicle_meshes(self.o3d, boxes, frame.get("box_kind"))
+            for key in ("frame", "bucket", "wheel"):
+                if len(g[key].vertices):
+                    self.sc.add_geometry(f"v_{key}", g[key], self.mats["mesh"])
 
 
 FIXED_VIEW = (55.0, (22.0, 0.0, 1.0), (8.0, -7.5, 7.5))
@@ -370,11 +437,20 @@ class FrameRenderer:
         R = o3d.visualization.rendering
         self.r = R.OffscreenRenderer(self.width, self.height)
         self.r.scene.set_background([0.07, 0.07, 0.09, 1.0])
-        self.r.scene.view.set_post_processing(False)  # the baked vertex colours as they are (no tone mapping)
+        view = self.r.scene.view
+        view.set_post_processing(False)  # the baked vertex colours as they are (no tone mapping)
         # Shading is baked into vertex colours (Lambert + sky, `_bake`) and drawn with the unlit shader:
         # Filament's lit shaders with shadows on llvmpipe (Vulkan on the CPU) took minutes or hung per frame here.
+        # With unlit materials the sun's shadow map (on by default: a depth pass over every particle),
+        # the lights and anti-aliasing only cost time.
+        view.set_shadowing(False)
+        view.set_ambient_occlusion(False)
+        view.set_antialiasing(False)
+        self.r.scene.scene.enable_sun_light(False)
+        self.r.scene.scene.enable_indirect_light(False)
         self.mats = materials(o3d)
         self.r.scene.add_geometry("drift", drift_mesh(o3d, self.drift), self.mats["mesh"])
+        self.live = LiveScene(o3d, self.r.scene, self.mats)
         self._set_camera(None)
         self.r.render_to_image()  # warm-up frame (the first one takes 1-2 s)
 
@@ -402,7 +478,7 @@ class FrameRenderer:
 
     def _view(self, frame: dict, field: str, title: str) -> np.ndarray:
         if self.backend == "open3d":
-            update_scene(self.o3d, self.r.scene, frame, field, self.mats)
+            self.live.update(frame, field)
             self._set_camera(frame.get("bucket_pos"))
             return np.asarray(self.r.render_to_image())[..., :3].copy()
         boxes = list(zip(frame["box_c"], frame["box_R"], frame["box_he"]))
