@@ -3,7 +3,7 @@ the evaluation's records equal the serial run's bit for bit, merged in plan orde
 restarted and its sequence redone, the run complete and correct; a driver killed mid-run and started again runs
 only what was missing; tune-alc on Ray gives the serial scores and resumes mid-generation without redoing an
 evaluation; SAC training with rollout workers counts its policy staleness and resumes; an unreachable address is
-named. The world is the small test world (configs/env_test.yaml) with short loadings."""
+named. The world is the small test world (configs/env_test.yaml) with 4 s loadings."""
 import json
 import os
 import signal
@@ -18,10 +18,11 @@ import pytest
 ray = pytest.importorskip("ray")
 
 ROOT = Path(__file__).resolve().parents[2]
-#: the small test world, loadings cut at 1.5 s (24 control steps): what matters here is where records come from
+#: the small test world, loadings cut at 4 s (64 control steps: the bucket reaches the pile), random positions
+#: (seeded per sequence): every loading's record differs, so equal records mean the same physics, loading by loading
 ENV = {"id": "lhd/Mucking-v0",
-       "kwargs": {"config": "env_test", "overrides": {"max_duration": 1.5, "pile": {"loadings_per_pile": 1000000}}}}
-EVAL = {"env": ENV, "ma": "alc", "positions": "edge", "loadings": 4, "loadings_per_pile": 2, "progress": False}
+       "kwargs": {"config": "env_test", "overrides": {"max_duration": 4.0, "pile": {"loadings_per_pile": 1000000}}}}
+EVAL = {"env": ENV, "ma": "alc", "positions": "random", "loadings": 4, "loadings_per_pile": 2, "progress": False}
 
 
 @pytest.fixture(scope="module")
@@ -56,6 +57,7 @@ def serial_records(tmp_path_factory):
     recs = run_protocol(_eval_cfg(out))
     assert [r["index"] for r in recs] == [0, 1, 2, 3] and [r["sequence"] for r in recs] == [0, 0, 1, 1]
     assert len({r["pile"] for r in recs}) == 2 and all(r["steps"] > 0 for r in recs)
+    assert len({(r["energy"], r["position_error"]) for r in recs}) == 4  # no two loadings alike
     return recs
 
 
@@ -248,3 +250,5 @@ def test_unreachable_ray_address_is_named(tmp_path, capsys):
         t.main(["--ray", "127.0.0.1:9", "--state", str(tmp_path / "s.pkl"), "--out", str(tmp_path / "o.yaml")])
     assert train_main(["configs/train_pendulum.yaml", "--out", str(tmp_path / "t"), "--ray", "127.0.0.1:9"]) == 2
     assert "127.0.0.1:9" in capsys.readouterr().err
+    rc = train_main(["configs/train_stage1_fast.yaml", "--out", str(tmp_path / "o"), "--ray", "auto"])
+    assert rc == 2 and "kind 'options' does not run on Ray yet" in capsys.readouterr().err
