@@ -7,7 +7,8 @@ position rule; `--ma SPEC --positions SPEC` (the `lhd eval` controller specs, e.
 `--positions edge`, `--ma sac:models/B --positions random`) pick any other pair. It performs a
 sequence of consecutive loadings from one convex pile at the evaluation density (2900 kg/m^3). A tqdm bar shows the progress; per loading it
 prints mass [t], duration [s], productivity [t/s], energy [MJ], position error [m] and failure.
-Written to `--out` (default out/demo): `frames/frame_NNNNN.png` (Open3D offscreen rendering,
+Written to `--out` (default out/demo): `frames/frame_NNNNN.png` (Open3D offscreen rendering in a
+process of its own after the loadings,
 lhd_taichi/render.py: the shaded drift, the loader, the particles coloured by `--field`, the bucket's
 contents, a camera following the bucket (`--camera fixed` for a fixed one), an overlay with time,
 bucket mass, fill and the four actions, the MA's and MPA's depth images beside it; matplotlib if
@@ -59,15 +60,14 @@ def main(argv: list[str]) -> int | None:
     if a.camera not in CAMERAS:
         p.error(f"unknown --camera '{a.camera}' (known: {', '.join(CAMERAS)})")
     import numpy as np
-    from PIL import Image
     from tqdm import tqdm
 
     from lhd_common.config import CONFIG_DIR, ConfigError
 
     from .config import load_env_config
     from .envs import MuckingEnv
-    from .recording import LoadingRecorder
-    from .render import FrameRenderer, Mp4Writer, depth_png, ffmpeg_exe, mp4_frame_count, write_mp4
+    from .recording import LoadingRecorder, Recording, drift_meta
+    from .render import depth_png, mp4_frame_count, render_recordings_job
 
     out = Path(a.out)
     (out / "frames").mkdir(parents=True, exist_ok=True)
@@ -110,6 +110,8 @@ def main(argv: list[str]) -> int | None:
     if hasattr(pos, "seed"):
         pos.seed(a.seed)
     recs, frame, scenes = [], 0, []
+    scratch = out / ".scenes"
+    scratch.mkdir(exist_ok=True)
     rec_dir = None if a.record is None else Path(a.record or out / "recordings")
     recorder = LoadingRecorder(rec_dir or out, every=a.frame_every, subsample=a.record_subsample,
                                meta={"controller": name, "ma": ma_spec, "positions": pos_spec, "config": a.config},
@@ -131,8 +133,8 @@ def main(argv: list[str]) -> int | None:
         while True:
             act = np.asarray(ctl.act(obs), np.float32)
             if step % a.frame_every == 0:
-                # the frames are kept and rendered after the simulation (rendering in between the
-                # soil steps was measured 10-50x slower: the renderer's and Taichi's threads fight)
+                # the frames are kept and rendered after the simulation, in a process without Taichi
+                # (with Taichi loaded llvmpipe's rendering cost ~10-80x the CPU; docs/viewer.md)
                 depth_png(obs["depth"], out / "depth" / f"ma_{frame:05d}.png", scale=6)
                 frame += 1
             recorder.step(env, act, obs, info)
@@ -147,55 +149,55 @@ def main(argv: list[str]) -> int | None:
         rec["target_y"] = y
         rec["productivity"] = rec["mass"] / max(rec["duration"], 1e-9)
         recs.append(rec)
-        mpa = recorder.rec.mpa_depth
+        mpa, scene_meta = recorder.rec.mpa_depth, dict(recorder.rec.meta)
         if rec_dir is not None:
             rec["recording"] = str(recorder.end(rec))
         title = f"loading {k + 1}: {name}"
-        scenes += [(fr, title, mpa) for fr in recorder.frames]
+        # the loading's full-resolution frames go to a scratch recording that the renderer reads
+        scenes.append((str(Recording(meta=scene_meta, frames=recorder.frames, mpa_depth=mpa)
+                           .save(scratch / f"loading_{k + 1:04d}.npz", compressed=False)), title))
         tqdm.write(f"{k + 1:>2} {rec['mass'] / 1e3:>9.2f} {rec['duration']:>12.2f} {rec['productivity'] / 1e3:>11.3f} "
                    f"{rec['energy'] / 1e6:>11.3f} {rec['position_error']:>12.3f} {'yes' if rec['failure'] else 'no'}",
                    file=sys.stdout)
     bar.close()
     timing["simulation_s"] = time.perf_counter() - t_sim  # the loadings (soil, vehicle, controllers, recording)
+    # rendered in a process of its own, spawned so that no Taichi is loaded beside Open3D (with
+    # Taichi's LLVM in the process llvmpipe's shader work cost 14x the CPU; docs/viewer.md)
     t_r = time.perf_counter()
-    renderer = FrameRenderer(env.world.drift, w, h, backend=a.renderer, field=a.field, camera=a.camera)
-    timing["renderer_init_s"] = time.perf_counter() - t_r
-    if renderer.backend != "open3d":
-        print(f"lhd demo: Open3D offscreen rendering unavailable ({renderer.error}); using matplotlib", flush=True)
     for old in (out / "frames").glob("frame_*.png"):
         old.unlink()
-    # each frame goes to its PNG and straight into the MP4 encoder (ffmpeg runs beside the renderer)
-    fps = max(1, round(16 / a.frame_every))
-    writer, mp4 = (Mp4Writer(out / "demo.mp4", fps=fps), None) if ffmpeg_exe() else (None, None)
-    per_frame = []
-    for f, (fr, title, mpa) in enumerate(tqdm(scenes, desc="rendering", unit="frame", file=sys.stderr)):
-        t_f = time.perf_counter()
-        img = renderer.render_frame(fr, title=title, mpa_depth=mpa, capacity=cfg.capacity)
-        per_frame.append(time.perf_counter() - t_f)
-        Image.fromarray(img).save(out / "frames" / f"frame_{f:05d}.png", compress_level=1)
-        if writer is not None:
-            writer.write(img)
-    if writer is not None:
-        try:
-            mp4 = writer.close()
-        except Exception as e:  # an encoder without libx264: assemble the PNGs with whatever ffmpeg can
-            print(f"lhd demo: streaming the MP4 failed ({type(e).__name__}: {e}); assembling the PNGs", flush=True)
-            mp4 = None
-        if mp4 is None:
-            mp4 = write_mp4(out / "frames", "frame_%05d.png", out / "demo.mp4", fps=fps)
+    job = {"recordings": scenes, "frames_dir": str(out / "frames"), "mp4": str(out / "demo.mp4"),
+           "fps": max(1, round(16 / a.frame_every)), "size": [w, h], "field": a.field, "camera": a.camera,
+           "renderer": a.renderer, "capacity": float(cfg.capacity), "drift": drift_meta(env.world.drift),
+           "result": str(scratch / "render.json")}
+    import multiprocessing as mp
+    proc = mp.get_context("spawn").Process(target=render_recordings_job, args=(job,), name="lhd-demo-render")
+    proc.start()
+    proc.join()
+    try:
+        res = json.loads((scratch / "render.json").read_text())
+    except (OSError, ValueError):
+        res = {"backend": None, "error": f"the rendering process ended with exit code {proc.exitcode}", "mp4": None,
+               "frames": 0, "timing": {}}
+    for f in scratch.glob("*"):
+        f.unlink()
+    scratch.rmdir()
+    if res["backend"] != "open3d":
+        print(f"lhd demo: Open3D offscreen rendering unavailable ({res['error']}); "
+              f"{'used matplotlib' if res['backend'] else 'no frames'}", flush=True)
+    mp4 = res["mp4"]
+    timing.update(res["timing"])
     timing["render_s"] = time.perf_counter() - t_r
-    if per_frame:
-        timing["render_frame_s"] = {"first": per_frame[0], "median": float(np.median(per_frame)), "max": max(per_frame)}
     timing = {k: (round(v, 2) if isinstance(v, float) else {kk: round(vv, 3) for kk, vv in v.items()})
               for k, v in timing.items()}
-    summary = {"controller": name, "ma": ma_spec, "positions": pos_spec, "renderer": renderer.backend, "renderer_error": renderer.error,
+    summary = {"controller": name, "ma": ma_spec, "positions": pos_spec, "renderer": res["backend"], "renderer_error": res["error"],
                "field": a.field, "camera": a.camera, "size": [w, h], "frames": frame, "mp4": mp4,
                "mp4_frames": mp4_frame_count(mp4) if mp4 else 0, "recordings": [str(p) for p in recorder.paths],
                "wall_s": round(time.perf_counter() - t0, 1), "timing": timing, "loadings": recs}
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     ok = [r for r in recs if not r["failure"]]
     print(f"lhd demo: mean mass {np.mean([r['mass'] for r in recs]) / 1e3:.2f} t over {len(recs)} loadings "
-          f"({len(recs) - len(ok)} failed); frames {frame} ({renderer.backend}), video {mp4 or 'not written (no ffmpeg)'}; "
+          f"({len(recs) - len(ok)} failed); frames {frame} ({res['backend']}), video {mp4 or 'not written (no ffmpeg)'}; "
           f"{summary['wall_s']:.0f} s (setup {timing['setup_s']:.0f} s, loadings {timing['simulation_s']:.0f} s, "
           f"rendering {timing['render_s']:.0f} s)", flush=True)
     env.close()

@@ -155,7 +155,7 @@ class Recording:
         self.frames.append(frame)
 
     # ------------------------------------------------------------------ write
-    def save(self, path: str | os.PathLike) -> Path:
+    def save(self, path: str | os.PathLike, compressed: bool = True) -> Path:
         if not self.frames:
             raise RecordingError(f"{path}: a recording needs at least one frame")
         path = Path(path)
@@ -187,7 +187,7 @@ class Recording:
             arr["ma_depth"] = np.stack([f["ma_depth"] for f in F])
         if self.mpa_depth is not None:
             arr["mpa_depth"] = _u8(self.mpa_depth)
-        np.savez_compressed(path, **arr)
+        (np.savez_compressed if compressed else np.savez)(path, **arr)
         return path
 
     # ------------------------------------------------------------------ read

@@ -587,3 +587,59 @@ class Mp4Writer:
     def __exit__(self, *exc):
         self.close()
         return False
+
+
+def render_recordings_job(job: dict) -> None:
+    """Render recordings (job["recordings"]: (path, title) pairs) to PNG frames and one MP4, in a
+    process of its own: `lhd demo` starts it with multiprocessing's spawn context, so that no
+    Taichi is loaded beside Open3D (with Taichi's LLVM in the process, llvmpipe's shader work was
+    measured 14x the CPU: docs/viewer.md). Writes job["result"] (JSON: backend, error, mp4,
+    frames, timing)."""
+    import json
+    import sys
+    import time
+
+    from PIL import Image
+    from tqdm import tqdm
+
+    from lhd_common.drift import DriftGeometry, load_drift
+
+    from .recording import Recording
+    t0 = time.perf_counter()
+    d = job.get("drift") or {}
+    try:
+        drift = DriftGeometry(**d) if d else load_drift()
+    except TypeError:
+        drift = load_drift()
+    w, h = job["size"]
+    r = FrameRenderer(drift, w, h, backend=job.get("renderer", "auto"), field=job["field"], camera=job["camera"])
+    timing = {"renderer_init_s": time.perf_counter() - t0}
+    frames_dir = Path(job["frames_dir"])
+    writer = Mp4Writer(job["mp4"], fps=job["fps"]) if ffmpeg_exe() else None
+    per_frame, n = [], 0
+    recs = [(Recording.load(p), title) for p, title in job["recordings"]]
+    with tqdm(total=sum(len(rec) for rec, _ in recs), desc="rendering", unit="frame", file=sys.stderr) as bar:
+        for rec, title in recs:
+            for fr in rec.frames:
+                t_f = time.perf_counter()
+                img = r.render_frame(fr, title=title, mpa_depth=rec.mpa_depth, capacity=job.get("capacity", 17500.0))
+                per_frame.append(time.perf_counter() - t_f)
+                Image.fromarray(img).save(frames_dir / f"frame_{n:05d}.png", compress_level=1)
+                if writer is not None:
+                    writer.write(img)
+                n += 1
+                bar.update(1)
+    mp4 = None
+    if writer is not None:
+        try:
+            mp4 = writer.close()
+        except Exception as e:  # an encoder without libx264: assemble the PNGs with whatever ffmpeg can
+            print(f"render: streaming the MP4 failed ({type(e).__name__}: {e}); assembling the PNGs", flush=True)
+    if mp4 is None and n:
+        mp4 = write_mp4(frames_dir, "frame_%05d.png", job["mp4"], fps=job["fps"])
+    timing["render_s"] = time.perf_counter() - t0
+    if per_frame:
+        timing["render_frame_s"] = {"first": per_frame[0], "median": float(np.median(per_frame)), "max": max(per_frame)}
+    Path(job["result"]).write_text(json.dumps({"backend": r.backend, "error": r.error, "mp4": mp4, "frames": n,
+                                               "timing": timing}))
+
