@@ -50,15 +50,38 @@ def _log(out) -> list[dict]:
 
 
 @pytest.fixture(scope="module")
-def serial_records(tmp_path_factory):
-    """The reference: the same evaluation run here, in order, in one world."""
+def serial_one_world(tmp_path_factory):
+    """The serial run as `lhd eval` does it: every sequence in one world, in order."""
     from hrl.evaluate import run_protocol
-    out = tmp_path_factory.mktemp("serial")
-    recs = run_protocol(_eval_cfg(out))
+    return run_protocol(_eval_cfg(tmp_path_factory.mktemp("serial")))
+
+
+@pytest.fixture(scope="module")
+def serial_records(tmp_path_factory):
+    """The reference: the serial executor's code (EvalSession.run) with each sequence in a fresh world. A Ray worker
+    runs each sequence of these tests as the first in its world; see test_a_world_carries_no_history_across_piles."""
+    from hrl.evaluate import EvalSession, protocol_plan
+    cfg = _eval_cfg(tmp_path_factory.mktemp("fresh"))
+    recs = []
+    for item in protocol_plan(cfg):
+        session = EvalSession(cfg)
+        try:
+            recs += list(session.run(item))
+        finally:
+            session.close()
     assert [r["index"] for r in recs] == [0, 1, 2, 3] and [r["sequence"] for r in recs] == [0, 0, 1, 1]
     assert len({r["pile"] for r in recs}) == 2 and all(r["steps"] > 0 for r in recs)
     assert len({(r["energy"], r["position_error"]) for r in recs}) == 4  # no two loadings alike
     return recs
+
+
+@pytest.mark.xfail(strict=True, reason="lhd_taichi carries world state across reset_pile: measured 2026-12-15, "
+                   "sequence 1 after sequence 0 in one world loaded 3314 kg against 4383 kg in a fresh world "
+                   "(sequence 0 bit-identical); so sequence s of a one-world serial run depends on the sequences "
+                   "before it (a Ray worker's, or a resumed run's, does not)")
+def test_a_world_carries_no_history_across_piles(serial_one_world, serial_records):
+    assert serial_one_world[:2] == serial_records[:2]  # the first sequence: a fresh world in both
+    assert serial_one_world == serial_records
 
 
 def test_eval_on_ray_gives_the_serial_records(local_ray, serial_records, tmp_path):
