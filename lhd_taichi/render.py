@@ -349,20 +349,19 @@ class LiveScene:
         self.flags = R.Scene.UPDATE_POINTS_FLAG | R.Scene.UPDATE_COLORS_FLAG
         self.cap = {}
 
-    def _points(self, name: str, x: np.ndarray, col: np.ndarray, mat) -> None:
+    def _points(self, name: str, x: np.ndarray, col: np.ndarray, mat, total: int, hide_at) -> None:
         o3d, sc = self.o3d, self.sc
         n = len(x)
-        if n == 0:
-            if sc.has_geometry(name):
-                sc.show_geometry(name, False)
-            return
+        # Both clouds are made able to hold every particle of the frame, in the first frame:
+        # creating a cloud is the expensive step (10-15 CPU-s on llvmpipe for ~30k points, against
+        # 0.1 s for a frame that overwrites one), and the bucket's cloud grows while it fills
         cap = self.cap.get(name, 0)
-        if n > cap:
-            cap = max(256, int(1.15 * n))
+        if n > cap or cap == 0:
+            cap = max(256, int(1.05 * max(n, total)))
         P = np.empty((cap, 3), np.float32)
-        C = np.empty((cap, 3), np.float32)
+        C = np.zeros((cap, 3), np.float32)
         P[:n], C[:n] = x, col
-        P[n:], C[n:] = x[0], col[0]  # unused slots: copies of the first point (drawn on top of it)
+        P[n:] = hide_at  # unused slots at the camera's eye: clipped by the near plane
         pc = o3d.t.geometry.PointCloud(o3d.core.Tensor(P))
         pc.point.colors = o3d.core.Tensor(C)
         if cap != self.cap.get(name, 0):
@@ -375,12 +374,14 @@ class LiveScene:
             sc.scene.update_geometry(name, pc, self.flags)
         sc.show_geometry(name, True)
 
-    def update(self, frame: dict, field: str) -> None:
+    def update(self, frame: dict, field: str, eye=(0.0, 0.0, 1e4)) -> None:
+        """`eye`: the camera position of the frame (where unused point slots are parked)."""
         x = np.asarray(frame["px"], np.float32)
         col = frame_colors(frame, field).astype(np.float32)
         inb = np.asarray(frame.get("in_bucket", np.zeros(len(x), bool)), bool)
-        self._points("soil", x[~inb], col[~inb], self.mats["pts"])
-        self._points("load", x[inb], col[inb], self.mats["load"])
+        hide = np.asarray(eye, np.float32)
+        self._points("soil", x[~inb], col[~inb], self.mats["pts"], len(x), hide)
+        self._points("load", x[inb], col[inb], self.mats["load"], len(x), hide)
         for key in ("frame", "bucket", "wheel"):
             if self.sc.has_geometry(f"v_{key}"):
                 self.sc.remove_geometry(f"v_{key}")
@@ -461,6 +462,7 @@ class FrameRenderer:
             fov, look, eye = follow_view(target, self._eye)
             self._eye = eye
         self.r.setup_camera(fov, list(look), list(eye), [0.0, 0.0, 1.0])
+        return eye
 
     def render(self, particles: np.ndarray, boxes, title: str = "") -> np.ndarray:
         """The 3D view only (H, W, 3) uint8 of particles (n, 3) coloured by height and the boxes."""
@@ -478,8 +480,8 @@ class FrameRenderer:
 
     def _view(self, frame: dict, field: str, title: str) -> np.ndarray:
         if self.backend == "open3d":
-            self.live.update(frame, field)
-            self._set_camera(frame.get("bucket_pos"))
+            eye = self._set_camera(frame.get("bucket_pos"))
+            self.live.update(frame, field, eye)
             return np.asarray(self.r.render_to_image())[..., :3].copy()
         boxes = list(zip(frame["box_c"], frame["box_R"], frame["box_he"]))
         return self._render_mpl(np.asarray(frame["px"], float), frame_colors(frame, field), boxes, title)
