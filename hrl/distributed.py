@@ -285,7 +285,8 @@ class _RolloutWorker:
         from hrl.sac import SAC
         self.cfg = cfg
         self.env = make_env(cfg.env)
-        small = dataclasses.replace(cfg.ma, sac=dataclasses.replace(cfg.ma.sac, buffer_size=1, prior_fraction=0.0))
+        small = dataclasses.replace(cfg.ma, sac=dataclasses.replace(cfg.ma.sac, buffer_size=cfg.ma.sac.batch_size,
+                                                                         prior_fraction=0.0))  # acting only
         self.agent = SAC(self.env.observation_space, self.env.action_space, small, "cpu", seed=cfg.seed)
         self.version = -1
 

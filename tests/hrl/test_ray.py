@@ -234,7 +234,7 @@ def _train_cfg(tmp_path, total):
     from hrl.config import load_train_config
     sys.path.insert(0, str(Path(__file__).parent))
     from conftest import TINY_MA
-    return load_train_config(None, {"kind": "sac", "seed": 0, "out_dir": str(tmp_path / "run"), "progress": False,
+    return load_train_config({"kind": "sac", "seed": 0, "out_dir": str(tmp_path / "run"), "progress": False,
                                     "env": {"id": "hrl.testing:make_toy_env", "kwargs": {"max_steps": 30}},
                                     "total_steps": total, "checkpoint_every": 100, "log_every": 50,
                                     "ma": copy.deepcopy(TINY_MA)})
