@@ -116,9 +116,8 @@ class ItemPool:
     an ObjectRef. `results(items)` yields (item, result) as they arrive (any order). An actor that died for good
     (its restarts spent) is replaced and its item requeued (max_item_attempts per item)."""
 
-    def __init__(self, make_actor, call, workers: int, max_item_attempts: int = 3, fresh_per_item: bool = False):
+    def __init__(self, make_actor, call, workers: int, max_item_attempts: int = 3):
         self.make_actor, self.call, self.workers, self.max_item_attempts = make_actor, call, workers, max_item_attempts
-        self.fresh_per_item = fresh_per_item  # a new actor (process, world) for every item
         self.actors: list = []
 
     def results(self, items):
@@ -156,12 +155,6 @@ class ItemPool:
                 submit(actor)
                 continue
             yield item, result
-            if self.fresh_per_item:
-                ray.kill(actor)
-                self.actors.remove(actor)
-                if queue:
-                    actor = self.make_actor()
-                    self.actors.append(actor)
             if queue:
                 submit(actor)
 
@@ -222,10 +215,9 @@ def run_eval_on_ray(cfg, ledger, recorder=None, address: str | None = None, work
         ledger.log(item, executor="ray", worker=res["worker"], wall_s=res["wall_s"], build_s=res["build_s"])
         if bar is not None:
             bar.update(len(res["records"]))
-    # every sequence in a fresh worker (its own process and world): lhd_taichi's world carries state across
-    # reset_pile (tests/hrl/test_ray.py::test_a_world_carries_no_history_across_piles), so a sequence run after
-    # another in one world would depend on which ran before it, i.e. on the scheduling
-    pool = ItemPool(lambda: Worker.remote(cfg, recorder), lambda a, it: a.run.remote(it), n, fresh_per_item=True)
+    # a worker keeps its world across sequences: every sequence starts from reset_pile with the plan's seeds, and a
+    # world carries nothing across it (tests/hrl/test_ray.py::test_a_world_carries_no_history_across_piles)
+    pool = ItemPool(lambda: Worker.remote(cfg, recorder), lambda a, it: a.run.remote(it), n)
     try:
         for item, res in pool.results(items):
             on_result(item, res)

@@ -147,6 +147,10 @@ class CoupledWorld:
         self.last_substeps = 0
         self.soil_error: list[str | None] = [None] * self.n_envs  # set when the soil failed in an env
         self.cleared_mass = np.zeros(self.n_envs)  # kg of spill cleared where a reset put the bucket
+        # True from a pile (re)load until the next step: the bucket's contents then belong to the replaced pile,
+        # so the next reset_vehicle must not dump "them" out of the new one (it cut a hole the old bucket's shape
+        # into every pile after the first one in a world: 362 of 9066 particles in the test world)
+        self._pile_just_loaded = np.zeros(self.n_envs, dtype=bool)
         self.n_hx = int(math.ceil((self.drift.length - self.soil.x_min) / HEIGHTMAP_DX))
         self.n_hy = int(math.ceil(self.drift.width / HEIGHTMAP_DX))
         self.hx0 = self.drift.length - self.n_hx * HEIGHTMAP_DX
@@ -248,6 +252,7 @@ class CoupledWorld:
         self.soil.reset_errors(i)
         self.soil_error[i] = None
         self._reset_soil_history(i)
+        self._pile_just_loaded[i] = True
         self._invalidate()
 
     def _reset_soil_history(self, i: int) -> None:
@@ -292,11 +297,13 @@ class CoupledWorld:
     # ------------------------------------------------------------------ vehicle
     def reset_vehicle(self, i: int, x: float, y: float, yaw: float) -> None:
         """Dump the bucket's contents (remove the particles inside its hull), put the loader at
-        its start pose (a fresh PyBullet world: bit-reproducible)."""
-        if self.soil.particle_count(i) > 0:
+        its start pose (a fresh PyBullet world: bit-reproducible). Right after a pile (re)load there is nothing
+        to dump: the bucket's contents went with the old pile."""
+        if self.soil.particle_count(i) > 0 and not self._pile_just_loaded[i]:
             mask = self._in_bucket_mask(i)
             if mask.any():
                 self._remove_particles(i, mask)
+        self._pile_just_loaded[i] = False
         veh = self.vehicles[i]
         veh.reset(start_pose=(x, y, yaw))
         veh.set_gear(1)

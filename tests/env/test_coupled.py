@@ -149,6 +149,29 @@ def test_bucket_resting_in_pile_is_stable(env):
     assert np.std(fz) < 0.25 * fz.mean(), f"soil force oscillates: {fz.round(0)}"
 
 
+def test_a_pile_load_is_the_same_pile_wherever_the_bucket_was(env):
+    """A pile loaded after a loading that ended with the bucket full in the face equals the same pile loaded with
+    the loader at its start pose, particle for particle. Until 2026-12-16 the next reset dumped "the bucket's
+    contents" at the old pose out of the new pile: a bucket-shaped hole, 22 of 9046 particles here with the
+    bucket 1 m in, 362 of 9066 after an ALC loading (tests/hrl/test_ray.py)."""
+    env.reset_pile(pile_shape="convex", seed=4)
+    ref = env.world.soil.export(0)["x"]
+    env.reset(seed=4, options={"target_y": 0.0})
+    toe = CFG.pile.toe_x
+    for _ in range(200):
+        m = env.measurements()
+        if m.bucket_tip[0] > toe + 1.0:
+            break
+        env.step(np.array([0.6, -0.3 if m.lift_frac > 0.03 else 0.0, 0.0, 0.0]))
+    assert env.measurements().loaded_mass > 200.0  # the bucket is in the face, with soil in it
+    env.reset_pile(pile_shape="convex", seed=4)
+    x = env.world.soil.export(0)["x"]
+    assert x.shape == ref.shape, f"the new pile has {len(x)} particles, the same pile loaded fresh {len(ref)}"
+    np.testing.assert_array_equal(x, ref)
+    env.reset(seed=4, options={"target_y": 0.0})
+    np.testing.assert_array_equal(env.world.soil.export(0)["x"], ref)  # nothing at the start pose to clear
+
+
 # the ALC's loading of the test pile (convex, seed 5): 8.36 t measured with the active-zone solver
 # (4cf9296); the band is +-40 %. A loading outside it means the soil, the coupling or the ALC
 # changed: re-measure and say why in the commit

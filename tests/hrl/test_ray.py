@@ -61,8 +61,7 @@ def serial_one_world(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def serial_records(tmp_path_factory):
-    """The reference: the serial executor's code (EvalSession.run) with each sequence in a fresh world. A Ray worker
-    runs each sequence of these tests as the first in its world; see test_a_world_carries_no_history_across_piles."""
+    """The reference: the serial executor's code (EvalSession.run) with each sequence in a fresh world."""
     from hrl.evaluate import EvalSession, protocol_plan
     cfg = _eval_cfg(tmp_path_factory.mktemp("fresh"))
     recs = []
@@ -78,11 +77,9 @@ def serial_records(tmp_path_factory):
     return recs
 
 
-@pytest.mark.xfail(strict=True, reason="lhd_taichi carries world state across reset_pile: measured 2026-12-15, "
-                   "sequence 1 after sequence 0 in one world loaded 3314 kg against 4383 kg in a fresh world "
-                   "(sequence 0 bit-identical); so sequence s of a one-world serial run depends on the sequences "
-                   "before it (a Ray worker's, or a resumed run's, does not)")
 def test_a_world_carries_no_history_across_piles(serial_one_world, serial_records):
+    """Until 2026-12-16 a pile load was followed by a dump of the bucket's contents at the last loading's final
+    pose, out of the new pile: sequence 1 after sequence 0 loaded 3314 kg against 4383 kg in a fresh world."""
     assert serial_one_world[:2] == serial_records[:2]  # the first sequence: a fresh world in both
     assert serial_one_world == serial_records
 
