@@ -20,17 +20,20 @@ class RuntimeConfigError(RuntimeError):
 
 
 def init(arch: str | None = None, threads: int | None = None, seed: int | None = None,
-         debug: bool = False) -> dict:
+         debug: bool = False, advanced_optimization: bool | None = None) -> dict:
     """Initialise Taichi once. ``arch``: "cpu" (default), "cuda", "vulkan", "gpu".
 
     ``threads``: CPU threads (default: all cores). ``seed``: ti.random seed (the solver does not
-    use ti.random; all randomness comes from numpy). Returns the running settings.
-    Passing ``None`` for a setting accepts the running value.
+    use ti.random; all randomness comes from numpy). ``advanced_optimization``: Taichi's extra IR
+    passes (default: the environment's ``LHD_TI_ADVANCED_OPT``, else off): on this machine they cost
+    5x the compile time of a solver and gave no speed (docs/soil_mpm.md, "Compile time").
+    Returns the running settings. Passing ``None`` for a setting accepts the running value.
     """
     global _state
     with _lock:
         if _state is not None:
-            req = {"arch": arch, "threads": threads, "seed": seed, "debug": debug if debug else None}
+            req = {"arch": arch, "threads": threads, "seed": seed, "debug": debug if debug else None,
+                   "advanced_optimization": advanced_optimization}
             for k, v in req.items():
                 if v is not None and _state[k] != v:
                     raise RuntimeConfigError(
@@ -50,12 +53,18 @@ def init(arch: str | None = None, threads: int | None = None, seed: int | None =
         if threads < 1:
             raise RuntimeConfigError(f"soil_mpm.runtime.init: threads must be >= 1, got {threads}")
         seed = 0 if seed is None else int(seed)
+        if advanced_optimization is None:
+            env_o = os.environ.get("LHD_TI_ADVANCED_OPT", "0")
+            if env_o not in ("0", "1"):
+                raise RuntimeConfigError(f"soil_mpm.runtime.init: LHD_TI_ADVANCED_OPT must be 0 or 1, got {env_o!r}")
+            advanced_optimization = env_o == "1"
         kw = dict(arch=archs[arch], random_seed=seed, debug=debug, default_fp=ti.f32,
-                  offline_cache=True, log_level=ti.WARN)
+                  offline_cache=True, log_level=ti.WARN, advanced_optimization=bool(advanced_optimization))
         if arch == "cpu":
             kw["cpu_max_num_threads"] = threads
         ti.init(**kw)
-        _state = {"arch": arch, "threads": threads, "seed": seed, "debug": debug}
+        _state = {"arch": arch, "threads": threads, "seed": seed, "debug": debug,
+                  "advanced_optimization": bool(advanced_optimization)}
         return dict(_state)
 
 
