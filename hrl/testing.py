@@ -18,6 +18,8 @@ dynamics, so the options trainer and `lhd eval` can run end to end in seconds:
 """
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import gymnasium as gym
 from gymnasium import spaces
@@ -46,8 +48,11 @@ class ToyLoadingEnv(gym.Env):
     target_y_range = (-2.75, 2.75)
     loadings_per_generation = 10
 
-    def __init__(self, max_steps: int = 40, energy_penalty: bool = True, sim_error_loadings=()):
+    def __init__(self, max_steps: int = 40, energy_penalty: bool = True, sim_error_loadings=(),
+                 step_delay_s: float = 0.0):
         self.max_steps = int(max_steps)
+        # wall seconds slept per step: a stand-in for a slow simulator, so that a test can kill a run mid-sequence
+        self.step_delay_s = float(step_delay_s)
         self.energy_penalty = bool(energy_penalty)
         # loadings (counted from 0 over the env's life) that end in a simulated simulator failure after 5 steps:
         # reward -40, truncated, `sim_error` in the final info (like lhd_taichi's soil blow-up)
@@ -124,6 +129,8 @@ class ToyLoadingEnv(gym.Env):
             raise RuntimeError("call reset() before step()")
         a = np.clip(np.asarray(action, np.float32), -1.0, 1.0)
         throttle, lift, tilt, steer = (float(v) for v in a)
+        if self.step_delay_s > 0:
+            time.sleep(self.step_delay_s)
         self._t += 1
         self.y = float(np.clip(self.y + 0.25 * steer * (1.0 if self.x < 1.0 else 0.2), -Y_HALF + 1.5, Y_HALF - 1.5))
         self.x = float(np.clip(self.x + 0.3 * max(throttle, 0.0) - 0.1 * max(-throttle, 0.0), 0.0, 3.0))
@@ -231,3 +238,8 @@ class KillOnce:
 
 def make_kill_once(marker: str) -> KillOnce:
     return KillOnce(marker)
+
+
+def make_kill_once_toy(marker: str) -> KillOnce:
+    """KillOnce around the toy ALC (for runs on the toy env)."""
+    return KillOnce(marker, "py:hrl.testing:make_toy_alc")

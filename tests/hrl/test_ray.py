@@ -3,7 +3,8 @@ the evaluation's records equal the serial run's bit for bit, merged in plan orde
 restarted and its sequence redone, the run complete and correct; a driver killed mid-run and started again runs
 only what was missing; tune-alc on Ray gives the serial scores and resumes mid-generation without redoing an
 evaluation; SAC training with rollout workers counts its policy staleness and resumes; an unreachable address is
-named. The world is the small test world (configs/env_test.yaml) with 4 s loadings."""
+named. The world is the small test world (configs/env_test.yaml) with 4 s loadings, but for the fault tests (a
+worker or the driver killed), which run on the toy env of hrl/testing.py: what they check is the executor's."""
 import json
 import os
 import signal
@@ -60,21 +61,41 @@ def serial_one_world(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def serial_records(tmp_path_factory):
-    """The reference: the serial executor's code (EvalSession.run) with each sequence in a fresh world."""
+def serial_records(serial_one_world, tmp_path_factory):
+    """The reference: every sequence in a fresh world (the serial executor's code, EvalSession.run). Sequence 0
+    is the one-world run's (a fresh world there too); sequence 1 runs in a world of its own."""
     from hrl.evaluate import EvalSession, protocol_plan
     cfg = _eval_cfg(tmp_path_factory.mktemp("fresh"))
-    recs = []
-    for item in protocol_plan(cfg):
-        session = EvalSession(cfg)
-        try:
-            recs += list(session.run(item))
-        finally:
-            session.close()
+    item = protocol_plan(cfg)[1]
+    session = EvalSession(cfg)
+    try:
+        recs = serial_one_world[:2] + list(session.run(item))
+    finally:
+        session.close()
     assert [r["index"] for r in recs] == [0, 1, 2, 3] and [r["sequence"] for r in recs] == [0, 0, 1, 1]
     assert len({r["pile"] for r in recs}) == 2 and all(r["steps"] > 0 for r in recs)
     assert len({(r["energy"], r["position_error"]) for r in recs}) == 4  # no two loadings alike
     return recs
+
+
+#: the fault tests' evaluation: the toy env (hrl/testing.py), 20 ms a step so that a run can be killed
+#: mid-sequence, 3 sequences of 2 loadings; the physics' equality with serial is test_eval_on_ray's
+TOY = {"env": {"id": "hrl.testing:make_toy_env", "kwargs": {"step_delay_s": 0.02}}, "ma": "py:hrl.testing:make_toy_alc",
+       "positions": "random", "loadings": 6, "loadings_per_pile": 2, "progress": False}
+
+
+@pytest.fixture(scope="module")
+def toy_serial(tmp_path_factory):
+    from hrl.config import load_eval_config
+    from hrl.evaluate import run_protocol
+    recs = run_protocol(load_eval_config(None, {**TOY, "out_dir": str(tmp_path_factory.mktemp("toy"))}))
+    assert [r["index"] for r in recs] == list(range(6)) and len({r["energy"] for r in recs}) == 6
+    return recs
+
+
+def _toy_cfg(out, **kw):
+    from hrl.config import load_eval_config
+    return load_eval_config(None, {**TOY, "out_dir": str(out), **kw})
 
 
 def test_a_world_carries_no_history_across_piles(serial_one_world, serial_records):
@@ -95,22 +116,22 @@ def test_eval_on_ray_gives_the_serial_records(local_ray, serial_records, tmp_pat
     assert not (tmp_path / "loadings.ahead.jsonl").exists()
 
 
-def test_worker_killed_mid_loading_is_redone(local_ray, serial_records, tmp_path):
+def test_worker_killed_mid_loading_is_redone(local_ray, toy_serial, tmp_path):
     from hrl.evaluate import run_protocol
     marker = tmp_path / "killed.pid"
-    recs = run_protocol(_eval_cfg(tmp_path / "ev", ma=f"py:hrl.testing:make_kill_once:{marker}"),
+    recs = run_protocol(_toy_cfg(tmp_path / "ev", ma=f"py:hrl.testing:make_kill_once_toy:{marker}"),
                         ray={"address": "auto", "workers": 2})
     killed = int(marker.read_text())  # a worker did die (SIGKILL), at step 5 of its first loading
-    assert recs == serial_records  # its sequence was run again from its fresh pile, the rest untouched
+    assert recs == toy_serial  # its sequence was run again from its fresh pile, the rest untouched
     log = _log(tmp_path / "ev")
-    assert sorted(x["sequence"] for x in log) == [0, 1]
+    assert sorted(x["sequence"] for x in log) == [0, 1, 2]
     assert all(int(x["worker"].rsplit(":", 1)[1]) != killed for x in log)
 
 
-def test_driver_killed_and_restarted_resumes(local_ray, serial_records, tmp_path):
+def test_driver_killed_and_restarted_resumes(local_ray, toy_serial, tmp_path):
     """`lhd eval --ray ADDRESS` in a subprocess, SIGKILLed once its first sequence is on disk; the same evaluation
     run again completes without running that sequence again, and the records are the serial ones."""
-    cfg = dict(EVAL, loadings=6, out_dir=str(tmp_path / "ev"))
+    cfg = dict(TOY, out_dir=str(tmp_path / "ev"))
     (tmp_path / "eval.yaml").write_text(json.dumps(cfg))
     env = dict(os.environ, TI_OFFLINE_CACHE_FILE_PATH=str(ROOT / ".cache" / "taichi"), MPLBACKEND="Agg")
     proc = subprocess.Popen([sys.executable, "-m", "lhd_taichi.cli", "eval", str(tmp_path / "eval.yaml"),
@@ -122,16 +143,16 @@ def test_driver_killed_and_restarted_resumes(local_ray, serial_records, tmp_path
         while not (log_path.exists() and log_path.read_text().count("\n") >= 1):
             assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
             assert time.time() - t0 < 120, "the first sequence never arrived"
-            time.sleep(0.2)
+            time.sleep(0.05)
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.wait()
     before = _records(tmp_path / "ev")
     done_before = {x["sequence"] for x in _log(tmp_path / "ev")}
-    assert before == serial_records[:2] and done_before == {0}
+    assert before == toy_serial[:2] and done_before == {0}  # a sequence takes about 1.5 s: killed inside the 2nd
     from hrl.evaluate import run_protocol
-    recs = run_protocol(_eval_cfg(tmp_path / "ev", loadings=6), ray={"address": "auto", "workers": 2})
-    assert recs[:4] == serial_records and [r["index"] for r in recs] == list(range(6))
+    recs = run_protocol(_toy_cfg(tmp_path / "ev"), ray={"address": "auto", "workers": 2})
+    assert recs == toy_serial
     runs = [x["sequence"] for x in _log(tmp_path / "ev")]
     assert sorted(runs) == [0, 1, 2]  # sequence 0 ran once: the restart did not redo it
 
