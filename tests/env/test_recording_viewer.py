@@ -92,14 +92,20 @@ def test_ply_export_of_a_frame(rec_path, tmp_path):
     assert main([str(rec_path), "--ply", "7"]) == 2  # out of range, named
 
 
-def test_view_renders_recording_to_mp4_headless(rec_path, tmp_path, monkeypatch, capsys):
-    monkeypatch.delenv("DISPLAY", raising=False)
-    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+def test_view_renders_recording_to_mp4_headless(rec_path, tmp_path):
+    """`lhd view REC --out MP4` as a user runs it: its own process, no display. (In a process that has used
+    Taichi, Open3D's llvmpipe renderer costs 10-30x: docs/viewer.md; pytest's workers have.)"""
+    import os
+    import subprocess
+    import sys
     from lhd_taichi.render import mp4_frame_count
-    from lhd_taichi.viewer import main
     out = tmp_path / "rec.mp4"
-    assert main([str(rec_path), "--out", str(out), "--size", "192x108", "--camera", "fixed", "--no-progress"]) == 0
-    assert "offscreen" in capsys.readouterr().out
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    r = subprocess.run([sys.executable, "-m", "lhd_taichi.cli", "view", str(rec_path), "--out", str(out), "--size",
+                        "192x108", "--camera", "fixed", "--no-progress"], capture_output=True, text=True, env=env,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "offscreen" in r.stdout
     assert mp4_frame_count(out) == 3
 
 
