@@ -34,7 +34,7 @@ demo: venv
 	$(BIN)/lhd demo --out $(OUT)
 
 test: venv
-	$(BIN)/python -m pytest -q -n 2 --dist loadfile tests
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile --no-loadscope-reorder tests
 
 bench: venv
 	$(BIN)/lhd bench soil
