@@ -340,6 +340,7 @@ class CoupledWorld:
         prof = self.prof
         actions = np.asarray(actions, float)
         active = np.asarray(active, bool)
+        self._pile_just_loaded[active] = False  # from now on the bucket may hold soil of this pile
         with prof("pybullet"):
             for i in np.flatnonzero(active):
                 self.vehicles[i].set_command(*self._commands(actions[i]))
