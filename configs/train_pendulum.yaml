@@ -1,6 +1,7 @@
 # SAC sanity check apart from the loader: Gymnasium's Pendulum-v1 (random policy: about -1200 per episode).
 # tests/hrl/test_sac_pendulum.py runs exactly this and requires a mean return over the last 5 training
-# episodes better than -400 (measured: about -120 to -240 at 4000 steps, ~40 s on one core).
+# episodes better than -400 (measured: about -100 to -240 at 4000 steps; 2026-12-16: -103.0, 120 CPU-s on one
+# thread with fused Adam, 138 s without).
 kind: sac
 seed: 0
 out_dir: runs/pendulum

@@ -27,6 +27,12 @@ from hrl.networks import Actor, QNetwork
 from hrl.spaces import ObsCodec, batch1
 
 
+
+def _adam(params, lr: float) -> torch.optim.Adam:
+    """Adam with torch's fused kernel (one kernel for all parameters instead of a Python loop over them; on
+    the CPU since torch 2.4): the per-parameter loop was 13 % of an update of the small SAC networks."""
+    return torch.optim.Adam(params, lr=lr, fused=True)
+
 class SAC:
     def __init__(self, obs_space: spaces.Space, action_space: spaces.Box, cfg: AgentConfig,
                  device: str = "cpu", seed: int = 0, n_critics: int | None = None):
@@ -49,11 +55,11 @@ class SAC:
         ).to(self.device)
         self.critic_targets = copy.deepcopy(self.critics)
         self.critic_targets.requires_grad_(False)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=s.actor_lr)
-        self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=s.critic_lr)
+        self.actor_opt = _adam(self.actor.parameters(), s.actor_lr)
+        self.critic_opt = _adam(self.critics.parameters(), s.critic_lr)
         self.target_entropy = float(-self.act_dim if s.target_entropy is None else s.target_entropy)
         self.log_alpha = torch.tensor(np.log(s.init_alpha), dtype=torch.float32, device=self.device, requires_grad=True)
-        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=s.alpha_lr)
+        self.alpha_opt = _adam([self.log_alpha], s.alpha_lr)
         self.normalizer = (EmpiricalNormalization(self.codec.vector_dim).to(self.device)
                            if net.normalize_vector and self.codec.vector_dim else None)
         self.buffer = ReplayBuffer(self.codec, self.act_dim, s.buffer_size, seed=seed + 1)
@@ -88,7 +94,7 @@ class SAC:
 
     def reset_actor_optimizer(self, lr: float | None = None) -> None:
         """A fresh Adam for the actor (no moments carried over from behaviour cloning), at `lr` if given."""
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=self.sac.actor_lr if lr is None else float(lr))
+        self.actor_opt = _adam(self.actor.parameters(), self.sac.actor_lr if lr is None else float(lr))
 
     @torch.no_grad()
     def q_values(self, codes_list: list[dict], actions: np.ndarray, chunk: int = 256) -> np.ndarray:

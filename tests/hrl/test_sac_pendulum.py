@@ -1,4 +1,4 @@
-"""SAC learns Pendulum-v1 (apart from the loader): configs/train_pendulum.yaml, 4000 steps, ~40 s on one core.
+"""SAC learns Pendulum-v1 (apart from the loader): configs/train_pendulum.yaml, 4000 steps, about 120 CPU-s on one thread.
 
 A random policy scores about -1200 per episode; the threshold -400 is far outside what it reaches.
 """
