@@ -1,25 +1,25 @@
-# Admittance controller tuned in simulation by `lhd tune-alc` (lhd_taichi/alc_tuning.py).
-# command: lhd tune-alc --config env --candidates 6 --piles 2 --loadings 1 --seed 0 --out configs/alc_tuned.yaml
-# candidates: 6, piles x loadings per candidate: 2 x 1, seed 0
-# best score 0.9120 (productivity - 0.5 x failure rate - 0.0 x energy MJ)
-# metrics: {"mass_t": [8.473, 3.037], "productivity_t_per_s": [0.912, 0.358], "energy_MJ": [1.93, 0.002], "failure_rate": 0.0, "duration_s": [9.438, 0.375]}
-# wall time 279 s
-f_ref: 150000.0
-b: 300000.0
-k_exit: 0.08
-k_curl: 0.6
-curl_bias: 0.15
-dig_throttle: 0.8
+# Admittance controller tuned in simulation by `lhd tune-alc` (lhd_taichi/alc_tuning.py, CMA-ES from `cma`).
+# command: lhd tune-alc --workers 1 --generations 10 --popsize 8 --piles 2 --loadings 2 --seed 0 --state runs/tune_alc/state.pkl --out runs/tune_alc/alc_tuned.yaml
+# generations 4, population 8, 2 piles x 2 loadings per candidate, seed 0, objective mass, failure penalty 5.0
+# incumbent: from generation 3 (-1: the base config), score 9.5877 (mean of 1 evaluations on shared piles)
+# its loadings in tuning: {"loadings": 4, "mass_t": 9.588, "mass_std_t": 2.481, "productivity_t_per_s": 0.704, "energy_MJ": 1.667, "failure_rate": 0.0, "errors": 0}
+# wall time 8768 s. Training seeds only: compare on unseen evaluation seeds before use.
+f_ref: 275639.52032935416
+b: 237276.27135671582
+k_exit: 0.07679552603887443
+k_curl: 1.1600514906978998
+curl_bias: 0.28650028143659106
+dig_throttle: 0.7216861668922141
 approach_throttle: 0.6
 slip_max: 0.25
-slip_throttle_factor: 0.25
+slip_throttle_factor: 0.29675697236808174
 f_entry: 30000.0
 v_entry: 1.5
-exit_lift: 0.6
+exit_lift: 0.4944736993088712
 exit_tilt: 0.95
-dig_time_max: 14.0
+dig_time_max: 15.728005228386568
 payload_target: 17500.0
-approach_lift: 0.02
+approach_lift: 0.005000080839795837
 k_hold: 4.0
 k_lat: 0.35
 k_heading: 2.0

@@ -133,6 +133,7 @@ class TrainConfig:
     # budgets (the run stops at whichever is reached first; 0 = no limit)
     total_steps: int = 0              # environment (MA control) steps
     total_loadings: int = 0           # loadings (options kind)
+    max_cpu_hours: float = 0.0        # CPU time of the training process (all its threads), summed over resumes
     checkpoint_every: int = 5_000     # steps (kind sac) or loadings (kind options) between checkpoints
     log_every: int = 1_000            # steps between scalar logs
     progress: bool = True             # tqdm progress bar
@@ -200,7 +201,8 @@ class TrainConfig:
         require(self.kind in ("sac", "options", "ppo"), f"kind must be 'sac', 'options' or 'ppo', got '{self.kind}'")
         require(self.high_level in ("mpa", "random"), f"high_level must be 'mpa' or 'random', got '{self.high_level}'")
         require(self.checkpoint_every > 0, "checkpoint_every must be positive")
-        require(self.total_steps >= 0 and self.total_loadings >= 0, "budgets must be >= 0")
+        require(self.total_steps >= 0 and self.total_loadings >= 0 and self.max_cpu_hours >= 0,
+                "budgets must be >= 0")
         require(len(self.target_y_range) == 2 and self.target_y_range[0] < self.target_y_range[1],
                 f"target_y_range must be [low, high] with low < high, got {self.target_y_range}")
         require(len(self.curriculum) > 0, "curriculum needs at least one lesson")

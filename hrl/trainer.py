@@ -189,7 +189,8 @@ class SACTrainer(Run):
             raise ValueError("kind 'sac' needs total_steps > 0")
         bar = self.progress_bar(total, self.counters["steps"], "step")
         try:
-            while self.counters["steps"] < total:
+            while self.counters["steps"] < total and not (
+                    self.cfg.max_cpu_hours and self.elapsed()[1] >= 3600 * self.cfg.max_cpu_hours):
                 self.run_episode(bar)
                 if self.counters["steps"] - self.counters["last_ckpt"] >= self.cfg.checkpoint_every:
                     self.save()

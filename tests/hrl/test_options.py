@@ -211,3 +211,18 @@ def test_dagger_rounds_put_every_step_with_its_label_in_the_prior_buffer(tmp_pat
     assert acted.sum() > 0 and (~acted).sum() > 0  # both the expert and the MA acted; every row keeps its label
     with pytest.raises(ConfigError, match="dagger_beta"):
         load_train_config({**cfg, "dagger_beta": 0.0})
+
+
+def test_a_cpu_hour_budget_stops_the_run_and_holds_across_resumes(tmp_path, tiny):
+    raw = tiny(tmp_path / "cpu", total_loadings=50, checkpoint_every=1, max_cpu_hours=1e-9)
+    raw["ma"]["sac"]["learning_starts"] = 10**9
+    r = OptionsTrainer(load_train_config(raw)).train()
+    # the budget is checked before every loading; the set-up alone spent more than 3.6 us
+    assert r["loadings"] == 0 and r["cpu_s"] > 3600 * 1e-9
+    raw["max_cpu_hours"] = r["cpu_s"] / 3600 + 1e-9  # what was spent: a resume adds no loading (CPU summed)
+    assert OptionsTrainer(load_train_config(raw)).train(resume=True)["loadings"] == 0
+    raw["max_cpu_hours"] = 0.0  # no limit: the loadings budget decides
+    raw["total_loadings"] = 3
+    assert OptionsTrainer(load_train_config(raw)).train(resume=True)["loadings"] == 3
+    with pytest.raises(ConfigError, match="budgets must be >= 0"):
+        load_train_config(tiny(tmp_path, total_loadings=1, max_cpu_hours=-1.0))
