@@ -9,6 +9,7 @@ seed: 21
 out_dir: runs/B_residual
 env: {id: lhd/Mucking-v0, kwargs: {config: env, overrides: {pile: {loadings_per_pile: 1000000}, reward: {energy_penalty: true}}}}
 total_loadings: 400
+max_cpu_hours: 2.0         # issue 12's budget: the process's CPU time, prior loadings and pre-training included
 checkpoint_every: 5
 log_every: 200
 high_level: random
@@ -22,8 +23,10 @@ ma_obs_extras: [alc_action, alc_phase, alc_dig_time, alc_force, alc_ground_speed
 ma:
   preset: fast
   # sigma >= 0.15 before the tanh: beta * sigma = 0.075 of executed command, above the 0.05 joystick deadband
+  # one critic and one actor update per control step: at DroQ's 4 (the preset's), the updates took 90 % of the
+  # training process's time (py-spy, 16 Dec: ~0.2 s per update beside another job), ~20 online loadings in 2 CPU-h
   sac: {prior_fraction: 0.5, prior_buffer_size: 20000, bc_weight: 0.1, learning_starts: 256,
-        updates_per_step: 4, policy_frequency: 4, buffer_size: 100000, target_entropy: -8.0, sigma_min: 0.15}
+        updates_per_step: 1, policy_frequency: 1, buffer_size: 100000, target_entropy: -8.0, sigma_min: 0.15}
   net: {zero_init_mean: true}
 # the teacher's own loadings (zero residual) fill the prior buffer; the critics learn its values offline
 # (no entropy term in the targets), the actor stays at zero residual (BC towards label 0)
