@@ -182,13 +182,11 @@ SOURCE_DIR = Path(__file__).resolve().parent
 #: soil_mpm modules that cannot shape a settled pile (commands, benchmarks, validation
 #: scenarios, docs): editing them keeps the cached piles; every other module, new ones included,
 #: is hashed
-NOT_PILE_SOURCES = frozenset({"__init__.py", "bench.py", "demo.py", "cli.py", "scenarios.py", "earthmoving.py"})
+NOT_PILE_SOURCES = frozenset({"__init__.py", "bench.py", "demo.py", "cli.py", "scenarios.py", "earthmoving.py",
+                              "taichi_frontend.py"})
 
 
-def solver_source_hash() -> str:
-    """sha1 (16 hex) of every .py file under soil_mpm/ that can shape a settled pile (relative
-    path and bytes; all but NOT_PILE_SOURCES): any change to the solver's code gives new
-    pile-cache keys (settling anew is cheap next to loading a pile settled by other code)."""
+def _source_hash() -> str:
     h = hashlib.sha1()
     for p in sorted(SOURCE_DIR.rglob("*.py")):
         if "__pycache__" in p.parts or p.name in NOT_PILE_SOURCES:
@@ -198,6 +196,19 @@ def solver_source_hash() -> str:
         h.update(p.read_bytes())
         h.update(b"\0")
     return h.hexdigest()[:16]
+
+
+#: taken when the package is imported, i.e. of the code this process runs: a file edited on disk while a
+#: long run goes on must not make that run store piles settled by its old code under the new code's key
+_SOURCE_HASH = _source_hash()
+
+
+def solver_source_hash() -> str:
+    """sha1 (16 hex) of every .py file under soil_mpm/ that can shape a settled pile (relative
+    path and bytes; all but NOT_PILE_SOURCES) as imported by this process: any change to the
+    solver's code gives new pile-cache keys (settling anew is cheap next to loading a pile
+    settled by other code)."""
+    return _SOURCE_HASH
 
 
 def _taichi_arch() -> str:

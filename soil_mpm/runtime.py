@@ -62,6 +62,8 @@ def init(arch: str | None = None, threads: int | None = None, seed: int | None =
                   offline_cache=True, log_level=ti.WARN, advanced_optimization=bool(advanced_optimization))
         if arch == "cpu":
             kw["cpu_max_num_threads"] = threads
+        from .taichi_frontend import install
+        install()  # memoised front-end lookups: about half of a solver's compile time (docs/soil_mpm.md)
         ti.init(**kw)
         _state = {"arch": arch, "threads": threads, "seed": seed, "debug": debug,
                   "advanced_optimization": bool(advanced_optimization)}

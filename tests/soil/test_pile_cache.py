@@ -79,21 +79,34 @@ def test_a_change_to_any_soil_source_file_changes_the_key(tmp_path, monkeypatch)
     src = tmp_path / "soil_mpm"
     shutil.copytree(piles.SOURCE_DIR, src, ignore=shutil.ignore_patterns("__pycache__"))
     monkeypatch.setattr(piles, "SOURCE_DIR", src)
+
+    def new_process():  # the hash a process importing the sources on disk now takes
+        monkeypatch.setattr(piles, "_SOURCE_HASH", piles._source_hash())
+
+    new_process()
     cfg = load_soil_config()
     k0 = _key(cfg)
     h0 = piles.solver_source_hash()
     names = sorted(p.name for p in src.glob("*.py"))
     assert "solver.py" in names and "piles.py" in names
-    for name in ("solver.py", "config.py"):
+    for name in ("solver.py", "config.py", "runtime.py"):
         f = src / name
         text = f.read_text()
         f.write_text(text + "\n# a change\n")
+        assert piles.solver_source_hash() == h0, "a running process keeps the key of the code it imported"
+        new_process()
         assert piles.solver_source_hash() != h0, name
         assert _key(cfg) != k0, f"editing soil_mpm/{name} leaves the pile cache key unchanged"
         f.write_text(text)
+        new_process()
         assert _key(cfg) == k0
     (src / "active_zone.py").write_text("X = 1\n")  # a new module counts too
+    new_process()
     assert _key(cfg) != k0
+    (src / "active_zone.py").unlink()
+    (src / "taichi_frontend.py").write_text("# compile-time only: cannot shape a pile\n")
+    new_process()
+    assert _key(cfg) == k0
 
 
 def test_solver_cache_key_is_the_shared_key():
