@@ -188,6 +188,7 @@ class TrainConfig:
     teacher: Optional[str] = None
     residual_beta: float = 0.0
     ma_obs_extras: list[str] = field(default_factory=list)
+    ma_obs_exclude: list[str] = field(default_factory=list)  # env observation keys the MA does not see (teacher runs)
     # at the switch from pre-training to RL: a fresh actor optimiser (no Adam moments from cloning) at this
     # learning rate (None: the actor keeps its optimiser), and the vector normaliser frozen (the inputs the
     # clone was fitted on stay where they were)
@@ -236,8 +237,8 @@ class TrainConfig:
                                                      and self.ma.sac.prior_fraction > 0)),
                 "pretrain_updates needs a prior: prior_controller, prior_loadings > 0 and ma.sac.prior_fraction > 0")
         require(self.residual_beta >= 0.0, f"residual_beta must be >= 0, got {self.residual_beta}")
-        require(not ((self.residual_beta > 0 or self.ma_obs_extras) and not self.teacher),
-                "residual_beta and ma_obs_extras need a teacher (e.g. teacher: alc:configs/alc.yaml)")
+        require(not ((self.residual_beta > 0 or self.ma_obs_extras or self.ma_obs_exclude) and not self.teacher),
+                "residual_beta, ma_obs_extras and ma_obs_exclude need a teacher (e.g. teacher: alc:configs/alc.yaml)")
         require(not (self.teacher and self.ma_controller), "teacher (for a learning MA) excludes ma_controller")
         require(len(set(self.ma_obs_extras)) == len(self.ma_obs_extras), "ma_obs_extras has a repeated name")
         require(not (self.residual_beta > 0 and self.prior_controller and self.prior_controller != self.teacher),

@@ -40,7 +40,7 @@ class OptionsTrainer(Run):
         if cfg.teacher:
             from hrl.teacher import Teacher, TeacherWrapper
             self.teacher = Teacher(cfg.teacher, self.env.action_space, cfg.residual_beta, cfg.ma_obs_extras,
-                                   device=cfg.device)
+                                   device=cfg.device, exclude=cfg.ma_obs_exclude)
             self.env = TeacherWrapper(self.env, self.teacher)
         self.yrange = target_range(self.env, cfg.target_y_range)
         if cfg.init_mpa and cfg.high_level != "mpa":
@@ -51,10 +51,10 @@ class OptionsTrainer(Run):
         t_here = None if self.teacher is None else self.teacher.state()
         if "ma" in init:  # the initial MA's residual and extra inputs must be this run's
             def key(t):
-                return (0.0, []) if t is None else (float(t["beta"]), list(t["extras"]))
+                return (0.0, [], []) if t is None else (float(t["beta"]), list(t["extras"]), list(t.get("exclude", [])))
             if key(t_init) != key(t_here):
                 raise ValueError(f"init_ma {cfg.init_ma} was trained with teacher {t_init}, this config has {t_here}: "
-                                 "set teacher, residual_beta and ma_obs_extras to match")
+                                 "set teacher, residual_beta, ma_obs_extras and ma_obs_exclude to match")
         ma_cfg, mpa_cfg = (_with_net(c, init[n]) if n in init else c for n, c in (("ma", cfg.ma), ("mpa", cfg.mpa)))
         self.ma = SAC(self.env.observation_space, self.env.action_space, ma_cfg, cfg.device, seed=cfg.seed)
         if self.teacher is not None:  # shipped with the policy: `lhd eval --ma sac:...` rebuilds the same MA

@@ -9,6 +9,8 @@ Three uses, each named and switchable in the train config (docs/hrl.md section 2
   `alc_action` (the teacher's action at this state) and the teacher's own features (`ALC.FEATURES`:
   `alc_phase`, `alc_dig_time`, `alc_force`, `alc_ground_speed`). With none listed and no residual, the MA's
   observation is exactly the paper's (the env's own Dict, untouched);
+* **observation exclusions** (`ma_obs_exclude: [...]`): env keys the MA does not see (e.g. `depth`: a residual
+  on a controller that uses no image may need none, and the image encoders are most of an update's cost);
 * **labels**: the teacher's action at every step, in the agent's action space (0 for a residual agent: the
   correction that reproduces the teacher), is the behaviour-cloning label of that step's transition.
 
@@ -32,8 +34,8 @@ def _controller_features(ctl) -> dict[str, int]:
 
 class Teacher:
     def __init__(self, spec: str, action_space: spaces.Box, beta: float = 0.0, extras=(), controller=None,
-                 config: dict | None = None, device: str = "cpu"):
-        self.spec, self.beta, self.extras = spec, float(beta), list(extras)
+                 config: dict | None = None, device: str = "cpu", exclude=()):
+        self.spec, self.beta, self.extras, self.exclude = spec, float(beta), list(extras), list(exclude)
         if controller is None:
             controller = _build(spec, config, device)
         self.ctl = controller
@@ -79,22 +81,28 @@ class Teacher:
         return np.zeros(self.act_dim, np.float32) if self.residual else self.a.copy()
 
     def augment(self, obs):
-        if not self.extras:
+        if not self.extras and not self.exclude:
             return obs
         if not isinstance(obs, dict):
-            raise TypeError("ma_obs_extras need a Dict observation")
-        out = dict(obs)
+            raise TypeError("ma_obs_extras and ma_obs_exclude need a Dict observation")
+        out = {k: v for k, v in obs.items() if k not in self.exclude}
         feats = self.ctl.features() if any(k != ACTION_KEY for k in self.extras) else {}
         for k in self.extras:
             out[k] = self.a.copy() if k == ACTION_KEY else np.asarray(feats[k], np.float32).reshape(-1)
         return out
 
     def observation_space(self, base: spaces.Space) -> spaces.Space:
-        if not self.extras:
+        if not self.extras and not self.exclude:
             return base
         if not isinstance(base, spaces.Dict):
-            raise TypeError("ma_obs_extras need a Dict observation space")
-        d = dict(base.spaces)
+            raise TypeError("ma_obs_extras and ma_obs_exclude need a Dict observation space")
+        missing = [k for k in self.exclude if k not in base.spaces]
+        if missing:
+            raise ValueError(f"ma_obs_exclude {missing} are not keys of the env's observation "
+                             f"(keys: {sorted(base.spaces)})")
+        d = {k: v for k, v in base.spaces.items() if k not in self.exclude}
+        if not d and not self.sizes:
+            raise ValueError(f"ma_obs_exclude {self.exclude} leaves the MA no observation")
         for k, n in self.sizes.items():
             if k in d:
                 raise ValueError(f"ma_obs_extras key '{k}' is already an observation key")
@@ -104,11 +112,13 @@ class Teacher:
     # ---- shipping it with a policy -------------------------------------------------------------------------
     def state(self) -> dict[str, Any]:
         cfg = self.ctl.config_dict() if hasattr(self.ctl, "config_dict") else None
-        return {"spec": self.spec, "config": cfg, "beta": self.beta, "extras": list(self.extras)}
+        return {"spec": self.spec, "config": cfg, "beta": self.beta, "extras": list(self.extras),
+                "exclude": list(self.exclude)}
 
     @classmethod
     def from_state(cls, d: dict, action_space: spaces.Box, device: str = "cpu") -> "Teacher":
-        return cls(d["spec"], action_space, d["beta"], d["extras"], config=d.get("config"), device=device)
+        return cls(d["spec"], action_space, d["beta"], d["extras"], config=d.get("config"), device=device,
+                   exclude=d.get("exclude", ()))
 
 
 def _build(spec: str, config: dict | None, device: str):

@@ -11,7 +11,7 @@ import pytest
 import torch
 from gymnasium import spaces
 
-from hrl.config import AgentConfig, load_agent_preset, load_train_config
+from hrl.config import AgentConfig, ConfigError, load_agent_preset, load_train_config
 from hrl.options import OptionsTrainer
 from hrl.sac import SAC
 from hrl.teacher import Teacher, TeacherWrapper
@@ -115,6 +115,39 @@ def test_paper_observation_is_untouched_without_extras(tmp_path, tiny):
     with pytest.raises(ValueError, match="alc_phase"):  # the toy teacher has no phase feature
         OptionsTrainer(load_train_config(tiny(tmp_path / "x", total_loadings=1, teacher=TOY_TEACHER,
                                               ma_obs_extras=["alc_phase"])))
+
+
+def test_excluded_keys_leave_the_ma_observation_and_ship_with_the_policy(tmp_path, tiny):
+    """ma_obs_exclude: the MA sees no image (its networks have no image encoder), a shipped residual MA applies
+    the same exclusion and acts as its teacher, and an unknown key is named."""
+    from hrl.controllers import load_loading_controller
+    raw = tiny(tmp_path / "nx", total_loadings=1, teacher=TOY_TEACHER, residual_beta=0.3,
+               ma_obs_extras=["alc_action"], ma_obs_exclude=["depth"])
+    raw["ma"]["net"]["zero_init_mean"] = True
+    raw["ma"]["sac"]["learning_starts"] = 10**9
+    tr = OptionsTrainer(load_train_config(raw))
+    assert set(tr.ma.obs_space.spaces) == {"lidar", "scalars", "alc_action"} and not tr.ma.codec.images
+    tr.pretrained["ma"] = True
+    tr.train()
+    ctl = load_loading_controller(f"sac:{tmp_path / 'nx'}")
+    assert ctl.teacher.exclude == ["depth"]
+    env = ToyLoadingEnv(max_steps=20)
+    obs, _ = env.reset(seed=3, options={"target_y": 0.5})
+    ctl.bind(env)
+    ctl.reset(0.5)
+    alc = ToyAlc()
+    alc.reset(0.5)
+    for _ in range(20):
+        a = ctl.act(obs)
+        assert np.array_equal(a, np.asarray(alc.act(obs), np.float32))  # a zero residual: the teacher's action
+        obs, _, te, trn, _ = env.step(a)
+        if te or trn:
+            break
+    with pytest.raises(ValueError, match=r"ma_obs_exclude \['camera'\]"):
+        OptionsTrainer(load_train_config(tiny(tmp_path / "bad", total_loadings=1, teacher=TOY_TEACHER,
+                                              ma_obs_exclude=["camera"])))
+    with pytest.raises(ConfigError, match="need a teacher"):
+        load_train_config(tiny(tmp_path / "nt", total_loadings=1, ma_obs_exclude=["depth"]))
 
 
 # ---- sigma floor ---------------------------------------------------------------------------------------------
