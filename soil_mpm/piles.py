@@ -170,6 +170,10 @@ def load_pile(solver, env: int, path, density: float | None = None) -> dict:
     if not solver.sleep_on:
         state[state == 2] = 0
     solver.set_particles(env, arrs["x"], arrs["v"], arrs["stress"], arrs["J"], arrs["C"], state)
+    # the solver's grid-speed record and zone-check phase are not the pile's: without this a pile settled in
+    # this solver (a cold cache) ran differently from the same pile loaded from the cache (lhd bench soil:
+    # 21,764.5 against 21,786.6 kg in the bucket, 16 Dec)
+    solver.reset_history(env)
     if density is not None:
         solver.set_material(env, density=density)
     meta["density_loaded"] = float(solver.rho[env])

@@ -6,6 +6,7 @@ import shutil
 from dataclasses import asdict, replace
 from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
 from lhd_common.drift import DriftGeometry
@@ -138,3 +139,26 @@ def test_world_pile_key_uses_the_shared_key():
                  {"tool": {"margin_cells": 1.0}}, {"domain": {"gravity": 9.8}}, {"pile": {"rest_time": 0.5}}):
         assert key(over) != base, over
     assert key(toe=25.0) != base
+
+
+def test_a_loaded_pile_runs_the_same_whatever_the_solver_did_before(fresh, tmp_path):
+    """The same cached pile, loaded into the shared solver right after settling it (a cold cache) and again
+    after a dig into it, gives the same dig to the bit: a load forgets the solver's history (the grid-speed
+    record that sets the next step's substeps, the zone-check phase)."""
+    from soil_mpm.tools import make_bucket
+    s = fresh
+    s.set_tool_geometry(make_bucket(width=1.2, depth=0.8, height=0.6, thickness=0.05))
+
+    def dig():
+        _, xe = s.pile_edge(0)
+        s.set_tool_state([float(np.nanmin(xe)) - 0.3, 0.0, 0.06], [0, 0, 0, 1], [1.6, 0, 0], env=0)
+        out = [s.step(1.0 / 64).force[0].copy() for _ in range(24)]
+        s.disable_tool(0)
+        return np.array(out), s.export(0)["x"]
+
+    piles.default_pile(s, 0, "convex", seed=3, cache_dir=tmp_path)  # settled here, then loaded
+    f1, x1 = dig()
+    assert np.abs(f1[:, 0]).max() > 1e3, "the bucket met no soil: the test shows nothing"
+    piles.default_pile(s, 0, "convex", seed=3, cache_dir=tmp_path)  # from the cache, after that dig
+    f2, x2 = dig()
+    assert np.array_equal(f1, f2) and np.array_equal(x1, x2)
