@@ -1,0 +1,49 @@
+# Controller B as a residual MA without the depth image (issue 12, docs/hrl.md 2.2): configs/train_residual_B.yaml
+# with `ma_obs_exclude: [depth]` and no critic dropout, for ~3x more loadings in the same 2 CPU-hours. Why: the ALC
+# uses no image; the image encoders made an update 0.287 CPU-s against 0.094 without (16 Dec, batch 256, one
+# thread); at one update per step DroQ's dropout (there for high update-to-data ratios) was 32 % of what is left:
+# without it 0.065 CPU-s (4.4x less than the image run's update).
+# The base: the MA's action is clip(a_ALC + beta * pi(s)), the
+# policy's mean starts at exactly zero (net.zero_init_mean), so training starts at the tuned admittance
+# controller and SAC learns the correction. Energy penalty on (the paper's B), random positions.
+# The published RLPD (10 critics, random 2-critic minimum, LayerNorm, UTD 10) is `ma: {preset: rlpd}`; on two CPU
+# cores it costs ~25x the `fast` preset per step, so this config keeps `fast` (DroQ, UTD 4) and the RLPD prior
+# buffer (half of each batch from the teacher's loadings).
+kind: options
+seed: 21
+out_dir: runs/B_residual_noimage
+env: {id: lhd/Mucking-v0, kwargs: {config: env, overrides: {pile: {loadings_per_pile: 1000000}, reward: {energy_penalty: true}}}}
+total_loadings: 400
+max_cpu_hours: 2.0         # issue 12's budget: the process's CPU time, prior loadings and pre-training included
+checkpoint_every: 5
+log_every: 200
+high_level: random
+train_ma: true
+train_mpa: false
+# the teacher: stepped every control step; its action is the residual's base and every row's BC label (0 here)
+teacher: alc:configs/alc_tuned.yaml
+residual_beta: 0.5
+# what the ALC decides on, named (remove them for the paper's observation exactly)
+ma_obs_extras: [alc_action, alc_phase, alc_dig_time, alc_force, alc_ground_speed]
+ma_obs_exclude: [depth]
+ma:
+  preset: fast
+  # sigma >= 0.15 before the tanh: beta * sigma = 0.075 of executed command, above the 0.05 joystick deadband
+  # one critic and one actor update per control step: at DroQ's 4 (the preset's), the updates took 90 % of the
+  # training process's time (py-spy, 16 Dec: ~0.2 s per update beside another job), ~20 online loadings in 2 CPU-h
+  sac: {prior_fraction: 0.5, prior_buffer_size: 20000, bc_weight: 0.1, learning_starts: 256,
+        updates_per_step: 1, policy_frequency: 1, buffer_size: 100000, target_entropy: -8.0, sigma_min: 0.15,
+        critic_dropout: 0.0}
+  net: {zero_init_mean: true}
+# the teacher's own loadings (zero residual) fill the prior buffer; the critics learn its values offline
+# (no entropy term in the targets), the actor stays at zero residual (BC towards label 0)
+prior_loadings: 10
+pretrain_updates: 2000
+alpha_after_pretrain: 0.005
+actor_warmup_updates: 1000
+actor_lr_after_pretrain: 3.0e-5
+freeze_normalizer_after_pretrain: true
+curriculum:
+  - {until_loadings: 60,  loadings_per_pile: 10, max_generation: 0}
+  - {until_loadings: 150, loadings_per_pile: 15, max_generation: 1}
+  - {until_loadings: 0,   loadings_per_pile: 20, max_generation: 2}
