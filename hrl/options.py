@@ -347,7 +347,7 @@ class OptionsTrainer(Run):
         def more() -> bool:
             return not ((cfg.total_loadings and c["loadings"] >= cfg.total_loadings)
                         or (cfg.total_steps and c["steps"] >= cfg.total_steps)
-                        or (cfg.max_cpu_hours and self.elapsed()[1] >= 3600 * cfg.max_cpu_hours))
+                        or self.cpu_budget_spent())
 
         total, initial = (cfg.total_loadings, c["loadings"]) if cfg.total_loadings else (cfg.total_steps, c["steps"])
         bar = self.progress_bar(total, initial, "loading" if cfg.total_loadings else "step")

@@ -65,6 +65,10 @@ class Run:
         return (self.counters["wall_s"] + time.perf_counter() - self._t0,
                 self.counters["cpu_s"] + time.process_time() - self._c0)
 
+    def cpu_budget_spent(self) -> bool:
+        """max_cpu_hours reached (the process's CPU time, summed over resumes)."""
+        return bool(self.cfg.max_cpu_hours) and self.elapsed()[1] >= 3600 * self.cfg.max_cpu_hours
+
     # ---- logging ------------------------------------------------------------------------------------------
     def open_writer(self):
         from torch.utils.tensorboard import SummaryWriter
@@ -189,8 +193,7 @@ class SACTrainer(Run):
             raise ValueError("kind 'sac' needs total_steps > 0")
         bar = self.progress_bar(total, self.counters["steps"], "step")
         try:
-            while self.counters["steps"] < total and not (
-                    self.cfg.max_cpu_hours and self.elapsed()[1] >= 3600 * self.cfg.max_cpu_hours):
+            while self.counters["steps"] < total and not self.cpu_budget_spent():
                 self.run_episode(bar)
                 if self.counters["steps"] - self.counters["last_ckpt"] >= self.cfg.checkpoint_every:
                     self.save()
