@@ -241,6 +241,7 @@ class TrainConfig:
                 "residual_beta, ma_obs_extras and ma_obs_exclude need a teacher (e.g. teacher: alc:configs/alc.yaml)")
         require(not (self.teacher and self.ma_controller), "teacher (for a learning MA) excludes ma_controller")
         require(len(set(self.ma_obs_extras)) == len(self.ma_obs_extras), "ma_obs_extras has a repeated name")
+        require(len(set(self.ma_obs_exclude)) == len(self.ma_obs_exclude), "ma_obs_exclude has a repeated name")
         require(not (self.residual_beta > 0 and self.prior_controller and self.prior_controller != self.teacher),
                 "a residual MA's prior controller is its teacher (prior_controller: the teacher spec, or unset)")
         require(self.actor_lr_after_pretrain is None or self.actor_lr_after_pretrain > 0,
