@@ -106,7 +106,7 @@ class CoupledWorld:
     def __init__(self, cfg: EnvConfig, n_envs: int = 1, seed: int | None = None):
         from soil_mpm.config import load_soil_config
         global SoilSimulationError
-        from soil_mpm.solver import MPMSolver
+        from soil_mpm import pool
         from soil_mpm.solver import SoilSimulationError as _soil_error
         from vehicle.loader import Loader
 
@@ -132,7 +132,10 @@ class CoupledWorld:
         p_vol = rc.dx ** 3 / ppc_total
         n_nominal = self._pile_cfg.mass / self.soil_cfg.material.density / p_vol
         max_p = self.soil_cfg.domain.max_particles or int(n_nominal * 1.25) + 1000
-        self.soil = MPMSolver(n_envs=self.n_envs, max_particles=max_p, cfg=self.soil_cfg, drift=self.drift)
+        # borrowed: a world built after another of the same configuration was closed compiles nothing
+        # (soil_mpm.pool; the solver is reinitialised to the state of a new one)
+        self.soil = pool.borrow(self.n_envs, max_p, self.soil_cfg, self.drift)
+        self._soil_lent = True
         self.soil.set_tool_geometry(self.tool)
         self.p_spacing = np.asarray(self.soil.p_spacing, float)
         self._t = np.zeros(self.n_envs)
@@ -612,3 +615,7 @@ class CoupledWorld:
     def close(self) -> None:
         for v in self.vehicles:
             v.close()
+        if getattr(self, "_soil_lent", False):  # once; the world must not step after close()
+            self._soil_lent = False
+            from soil_mpm import pool
+            pool.give_back(self.soil)

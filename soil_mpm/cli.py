@@ -113,8 +113,11 @@ def _check(a) -> None:
 
 
 class _Tracker:
-    """Wraps the scenario's solver class: counts simulated time on a tqdm bar and keeps the
-    solver for the rendering (the scenarios build their own solver and do not return it)."""
+    """Counts simulated time on a tqdm bar and keeps the solver for the rendering (the scenarios build or
+    borrow their own solver and do not return it; the rendering reads it after the study has given it back to
+    soil_mpm.pool, which changes nothing until the next borrow)."""
+
+    active: "_Tracker | None" = None
 
     def __init__(self, total_s: float, enabled: bool):
         self.total_s, self.enabled, self.solver, self.bar = total_s, enabled, None, None
@@ -124,27 +127,37 @@ class _Tracker:
 
         from . import scenarios
         self._mod, self._orig = scenarios, scenarios.MPMSolver
-        tracker = self
         self.bar = tqdm(total=round(self.total_s, 2), desc="simulated", unit="s", file=sys.stderr,
                         disable=not self.enabled, bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} s [{elapsed}<{remaining}]")
-
-        class Tracked(self._orig):
-            def __init__(self, *args, **kw):
-                super().__init__(*args, **kw)
-                tracker.solver = self
-
-            def step(self, duration, *args, **kw):
-                r = super().step(duration, *args, **kw)
-                tracker.bar.update(min(float(duration), max(tracker.bar.total - tracker.bar.n, 0.0)))
-                return r
-
-        scenarios.MPMSolver = Tracked
+        # one tracked class per process, so that a second study of the same shape borrows the first one's solver
+        scenarios.MPMSolver = _tracked_class(self._orig)
+        _Tracker.active = self
         return self
+
+    def step(self, solver, duration: float) -> None:
+        self.solver = solver
+        self.bar.update(min(float(duration), max(self.bar.total - self.bar.n, 0.0)))
 
     def __exit__(self, *exc):
         self._mod.MPMSolver = self._orig
+        _Tracker.active = None
         self.bar.close()
         return False
+
+
+_TRACKED: dict[type, type] = {}
+
+
+def _tracked_class(base: type) -> type:
+    if base not in _TRACKED:
+        class Tracked(base):
+            def step(self, duration, *args, **kw):
+                r = super().step(duration, *args, **kw)
+                if _Tracker.active is not None:
+                    _Tracker.active.step(self, duration)
+                return r
+        _TRACKED[base] = Tracked
+    return _TRACKED[base]
 
 
 def _run(a):

@@ -186,7 +186,7 @@ SOURCE_DIR = Path(__file__).resolve().parent
 #: soil_mpm modules that cannot shape a settled pile (commands, benchmarks, validation
 #: scenarios, docs): editing them keeps the cached piles; every other module, new ones included,
 #: is hashed
-NOT_PILE_SOURCES = frozenset({"__init__.py", "bench.py", "demo.py", "cli.py", "scenarios.py", "earthmoving.py",
+NOT_PILE_SOURCES = frozenset({"__init__.py", "bench.py", "demo.py", "cli.py", "scenarios.py", "earthmoving.py", "pool.py",
                               "taichi_frontend.py"})
 
 

@@ -25,7 +25,9 @@ Units SI; `preset` picks the resolution of `configs/soil.yaml` ("train" 0.32 m, 
 """
 from __future__ import annotations
 
+import functools
 import math
+import threading
 from typing import Any
 
 import numpy as np
@@ -33,6 +35,7 @@ import numpy as np
 from lhd_common.drift import DriftGeometry
 from lhd_common.geometry import BoxPart, ToolGeometry
 
+from . import pool
 from .config import load_soil_config
 from .earthmoving import fee
 from .solver import MPMSolver
@@ -41,6 +44,24 @@ G = 9.81
 
 
 # ------------------------------------------------------------------------- helpers
+_borrowed = threading.local()
+
+
+def _gives_back_its_solvers(fn):
+    """The scenario's solvers are borrowed from soil_mpm.pool (a second study of the same shape in this
+    process compiles nothing) and given back when it returns or raises."""
+    @functools.wraps(fn)
+    def run(*args, **kw):
+        held = _borrowed.__dict__.setdefault("solvers", [])
+        depth = len(held)
+        try:
+            return fn(*args, **kw)
+        finally:
+            while len(held) > depth:
+                pool.give_back(held.pop())
+    return run
+
+
 def _slab_world(length: float, height: float, thickness: float, dx: float | None, preset: str,
                 friction_deg: float, cohesion_pa: float, density: float, floor_friction: float,
                 max_particles: int, x_min: float = 0.0, sleep: bool = False,
@@ -59,7 +80,10 @@ def _slab_world(length: float, height: float, thickness: float, dx: float | None
     if tool:
         over["tool"] = tool
     cfg = load_soil_config(preset=preset, overrides=over)
-    return MPMSolver(n_envs=1, max_particles=max_particles, cfg=cfg, drift=drift)
+    # MPMSolver is looked up here at call time: the `lhd soil` CLI swaps in a subclass that tracks progress
+    solver = pool.borrow(1, max_particles, cfg, drift, cls=MPMSolver)
+    _borrowed.__dict__.setdefault("solvers", []).append(solver)
+    return solver
 
 
 def _lattice(solver: MPMSolver, lo, hi) -> np.ndarray:
@@ -108,6 +132,7 @@ def _settle(solver: MPMSolver, t_max: float, chunk: float = 0.1, ke_tol: float =
 
 
 # ------------------------------------------------------------------------- hydrostatic
+@_gives_back_its_solvers
 def hydrostatic(height: float = 2.0, preset: str = "fidelity", dx: float | None = None,
                 friction_deg: float = 50.0, cohesion_pa: float = 6000.0, density: float = 2700.0,
                 length_factor: float = 4.0, t_settle: float = 4.0) -> dict:
@@ -165,6 +190,7 @@ def hydrostatic(height: float = 2.0, preset: str = "fidelity", dx: float | None 
 
 
 # ------------------------------------------------------------------------- column collapse
+@_gives_back_its_solvers
 def column_collapse(aspect_ratio: float, friction_deg: float, cohesion_pa: float = 0.0,
                     preset: str = "fidelity", dx: float | None = None, base_length: float = 1.0,
                     density: float = 2000.0, floor_friction: float = 0.8, t_max: float = 6.0,
@@ -204,6 +230,7 @@ def column_collapse(aspect_ratio: float, friction_deg: float, cohesion_pa: float
 
 
 # ------------------------------------------------------------------------- angle of repose
+@_gives_back_its_solvers
 def repose(friction_deg: float, cohesion_pa: float = 0.0, preset: str = "fidelity", dx: float | None = None,
            height: float = 1.0, density: float = 2000.0, damping: float = 10.0, t_max: float = 8.0) -> dict:
     """Angle of repose from a slow dam break (quasi-2D): a block `height` tall and `height`
@@ -224,6 +251,7 @@ def repose(friction_deg: float, cohesion_pa: float = 0.0, preset: str = "fidelit
 
 
 # ------------------------------------------------------------------------- blade cutting
+@_gives_back_its_solvers
 def blade_cutting(width: float, depth: float, rake_deg: float, friction_deg: float, cohesion_pa: float = 0.0,
                   speed: float = 0.4, preset: str = "fidelity", dx: float | None = None, density: float = 2000.0,
                   tool_friction: float = 0.3, travel: float | None = None, bed_depth: float | None = None) -> dict:

@@ -4,7 +4,7 @@ per substep, with an active zone around each tool (soil_mpm/zone.py).
 Module map: `constitutive` (elasticity and the Mohr–Coulomb / Drucker–Prager return maps),
 `linalg3` (3x3 eigen-decompositions), `boundary` (drift walls and the tool), `zone` (the active
 list, the static terrain, merging and activation), this module (fields, the substep, the host
-API). Formulation: docs/soil_mpm.md. In brief:
+API); `pool` lends solvers for reuse (each instance compiles). Formulation: docs/soil_mpm.md. In brief:
 
 * MLS-MPM / APIC with quadratic B-splines on a dense grid covering the drift's end; all fields
   carry a leading environment axis.
@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import taichi as ti
+from taichi.lang.field import Field as TiField
 
 from lhd_common.drift import DriftGeometry, load_drift
 from lhd_common.geometry import ToolGeometry, quat_to_matrix
@@ -84,7 +85,8 @@ def _quat_from_matrix(R: np.ndarray) -> np.ndarray:
 
 @ti.data_oriented
 class MPMSolver(BoundaryMixin, ZoneMixin):
-    """N soils in one drift-end domain. Create ONE per process (each instance compiles).
+    """N soils in one drift-end domain. Each instance compiles its kernels: build one per shape and process, or
+    borrow them from `soil_mpm.pool` (reinit() makes a used solver as new).
 
     n_envs: number of independent environments; max_particles: per-environment capacity;
     cfg: SoilConfig (default: configs/soil.yaml, preset "train"); drift: DriftGeometry
@@ -134,7 +136,6 @@ class MPMSolver(BoundaryMixin, ZoneMixin):
         self.edge_band = float(c.tool.edge_band_cells) * dx
         self.MAXP = int(c.tool.max_parts)
         s = c.sleep
-        self.sleep_on = bool(s.enabled)
         self.v_sleep, self.t_sleep, self.v_wake, self.a_wake = float(s.v_sleep), float(s.t_sleep), float(s.v_wake), float(s.a_wake)
         self.check_every = int(s.check_every)
         self.zone_margin = float(s.zone_margin)
@@ -208,6 +209,13 @@ class MPMSolver(BoundaryMixin, ZoneMixin):
         self.err_esc = ti.field(ti.i32, shape=E)
         self.err_first = ti.field(ti.i32, shape=E)
 
+        self._init_state()
+
+    def _init_state(self) -> None:
+        """The state of a new solver, on fields that are all zero: no particles, no tool, the config's
+        materials and sleeping, no history (shared by __init__ and reinit)."""
+        E = self.E
+        self.sleep_on = bool(self.cfg.sleep.enabled)
         self.tool_geometry: ToolGeometry | None = None
         self._tool_r = 0.0
         self._tool_host = np.zeros((E, TU_N), np.float32)
@@ -222,10 +230,21 @@ class MPMSolver(BoundaryMixin, ZoneMixin):
         self._stamp = 0                    # substep stamp of the visited grid columns (chit)
         self.time = 0.0
         self.removed_mass = np.zeros(E)
+        self._mat = {}
         self.err_first.fill(2 ** 30)
         for e in range(E):
             self.set_material(e)
         self.tR.from_numpy(np.tile(np.eye(3, dtype=np.float32), (E, 1, 1)))
+
+    def reinit(self) -> None:
+        """Return to the state of a solver just built with the same arguments, without building (compiling)
+        one: every field zeroed, then the constructor's state (no particles, no tool geometry, the
+        config's materials and sleeping, no history). The same calls then give the same results, bit for bit, as
+        on a new instance (tests/soil/test_pool.py); `soil_mpm.pool` lends solvers this way."""
+        for f in vars(self).values():
+            if isinstance(f, TiField):
+                f.fill(0)
+        self._init_state()
 
     # ================================================================= host API: setup
     def _check_env(self, env) -> int:
