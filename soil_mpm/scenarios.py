@@ -294,8 +294,8 @@ def blade_cutting(width: float, depth: float, rake_deg: float, friction_deg: flo
     beta = math.radians(rake_deg)
     th = 2 * s
     # The blade starts embedded: the layer below the cut runs under and behind it, the layer
-    # above the cut only ahead of its face. Behind the blade the lower layer's open end is
-    # far enough from x_min that its slumping front stays inside the domain.
+    # above the cut only ahead of its face. Behind the blade the lower layer ends in a slope
+    # that starts inside the domain (x >= x0).
     h_low = D - depth
     x_blade = 3.0 * h_low + 8 * s
     ahead = 4.0 * depth + travel + 4 * s       # room for the failure wedge at the end of travel
@@ -308,8 +308,12 @@ def blade_cutting(width: float, depth: float, rake_deg: float, friction_deg: flo
     tip0 = np.array([x_blade, 0.0, h_low + solver.tool_margin])
     u = np.array([-math.cos(beta), 0.0, math.sin(beta)])   # along the blade, tip -> top (up and back)
     n = np.array([math.sin(beta), 0.0, math.cos(beta)])    # face normal, towards the soil ahead
-    x = _lattice(solver, (x0 + 3.0 * h_low, -th / 2, 0.0), (length, th / 2, D))
-    keep = (x[:, 2] <= h_low) | ((x - tip0) @ n >= 0.5 * s)
+    # behind the blade the lower layer ends in a slope at 30 deg (< phi): a vertical end face slumped for most
+    # of the settling time (2.3 of 2.6 s at 60 deg rake) and cost more than the cut itself
+    slope = math.radians(30.0)
+    xs = x0 + 3.0 * h_low - h_low / math.tan(slope)
+    x = _lattice(solver, (xs, -th / 2, 0.0), (length, th / 2, D))
+    keep = ((x[:, 2] <= h_low) & (x[:, 2] <= (x[:, 0] - xs) * math.tan(slope))) | ((x - tip0) @ n >= 0.5 * s)
     solver.set_particles(0, x[keep])
     L_b = (D - h_low + 2.5 * depth) / math.sin(beta)       # reaches well above the surface
     tb = 0.5 * s
