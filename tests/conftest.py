@@ -15,7 +15,8 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
 LONG_FIRST = ("soil/test_validation.py", "hrl/test_ray.py", "soil/test_validation_blades.py",
               "soil/test_validation_blades_raked.py", "soil/test_soil_cli.py", "hrl/test_sac_pendulum.py",
               "env/test_coupled.py", "hrl/test_resume.py", "env/test_process_vector.py", "hrl/test_options.py",
-              "env/test_measure_incremental.py", "soil/test_solver.py", "env/test_demo_mp4.py")
+              "env/test_measure_incremental.py", "soil/test_solver.py", "env/test_demo_mp4.py", "soil/test_pool.py",
+              "soil/test_zone.py")
 
 
 def pytest_collection_modifyitems(session, config, items):

@@ -8,15 +8,24 @@ import pytest
 from soil_mpm import pool, scenarios
 from soil_mpm.tools import make_bucket
 
-from test_zone import _dig, _settled_bed
+from test_zone import _settled_bed
 
 
 def _run(s, block):
-    """A dig through the zone in env 0 and a settling block in env 1: terrain, tool, materials and history."""
+    """A short dig through the zone in env 0 (terrain activated, a tool, its reaction) and a settling block in
+    env 1, then the tool taken away: terrain, tool, materials and history all play a part."""
     _settled_bed(s, block)
     s.set_particles(1, block(s, (2.0, -1.0, 0.0), (3.0, 1.0, 0.8)))
-    act, f = _dig(s, steps=16)
-    return [act, f] + [s.export(e)[k] for e in range(s.E) for k in ("x", "v", "stress", "J", "state")] + [
+    s.set_tool_geometry(make_bucket(width=1.2, depth=0.8, height=0.6, thickness=0.05))
+    s.set_tool_state([0.9, 0.0, 0.06], [0, 0, 0, 1], [1.2, 0, 0], env=0)
+    f = [s.step(1.0 / 64).force[0].copy() for _ in range(12)]
+    act = [s.active_count(0)]
+    s.disable_tool(0)
+    for _ in range(6):
+        s.step(1.0 / 32)
+        act.append(s.active_count(0))
+    assert act[0] > 50, "the dig activated almost nothing: the comparison would show little"
+    return [np.array(act), np.array(f)] + [s.export(e)[k] for e in range(s.E) for k in ("x", "v", "stress", "J", "state")] + [
         s.sm.to_numpy(), s.sf.to_numpy(), np.array([s.time, s.clock_lead])]
 
 
