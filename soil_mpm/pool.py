@@ -12,7 +12,8 @@ parameter sweep, the test suite, one world after another) borrow them here inste
 An idle solver built with equal arguments (the whole `SoilConfig` and `DriftGeometry`, compared by value) is
 returned after `MPMSolver.reinit()`, which puts it in the state of a new instance (the same calls then give
 the same results, bit for bit: tests/soil/test_pool.py); otherwise a new one is built. A solver is lent to one
-borrower at a time; a borrower that never gives it back only costs the next borrower a new build. The pool
+borrower at a time; a borrower that never gives it back only costs the next borrower a new build (the pool
+holds lent solvers, as Taichi holds their fields until the process ends anyway). The pool
 keeps at most `MAX_IDLE` idle solvers (the least recently returned go first; their memory is Taichi's until the
 process ends).
 """
@@ -31,7 +32,7 @@ MAX_IDLE = 4
 
 _lock = threading.Lock()
 _idle: list[tuple[str, MPMSolver]] = []   # oldest first
-_lent: dict[int, str] = {}                 # id(solver) -> key
+_lent: dict[int, tuple[str, MPMSolver]] = {}  # id(solver) -> (key, solver): held, so an id is never reused
 
 
 def _key(n_envs: int, max_particles: int, cfg: SoilConfig, drift: DriftGeometry) -> str:
@@ -58,7 +59,7 @@ def borrow(n_envs: int = 1, max_particles: int = 60000, cfg: SoilConfig | None =
     else:
         solver.reinit()
     with _lock:
-        _lent[id(solver)] = key
+        _lent[id(solver)] = (key, solver)
     return solver
 
 
@@ -66,10 +67,10 @@ def give_back(solver: MPMSolver) -> None:
     """Return a borrowed solver; the caller must not use it afterwards. A solver this pool did not lend, or
     one given back twice, is refused (ValueError), so two borrowers can never hold one solver."""
     with _lock:
-        key = _lent.pop(id(solver), None)
-        if key is None:
+        entry = _lent.pop(id(solver), None)
+        if entry is None:
             raise ValueError("soil_mpm.pool.give_back: this solver was not lent by the pool (or was given back already)")
-        _idle.append((key, solver))
+        _idle.append((entry[0], solver))
         del _idle[:-MAX_IDLE]
 
 
