@@ -47,12 +47,17 @@ G = 9.81
 _borrowed = threading.local()
 
 
+def _held() -> list:
+    """This thread's solvers borrowed by the running scenarios (innermost last)."""
+    return _borrowed.__dict__.setdefault("solvers", [])
+
+
 def _gives_back_its_solvers(fn):
     """The scenario's solvers are borrowed from soil_mpm.pool (a second study of the same shape in this
     process compiles nothing) and given back when it returns or raises."""
     @functools.wraps(fn)
     def run(*args, **kw):
-        held = _borrowed.__dict__.setdefault("solvers", [])
+        held = _held()
         depth = len(held)
         try:
             return fn(*args, **kw)
@@ -82,7 +87,7 @@ def _slab_world(length: float, height: float, thickness: float, dx: float | None
     cfg = load_soil_config(preset=preset, overrides=over)
     # MPMSolver is looked up here at call time: the `lhd soil` CLI swaps in a subclass that tracks progress
     solver = pool.borrow(1, max_particles, cfg, drift, cls=MPMSolver)
-    _borrowed.__dict__.setdefault("solvers", []).append(solver)
+    _held().append(solver)
     return solver
 
 
