@@ -109,9 +109,9 @@ def _bucket_floor_force(veh) -> float:
 
 
 @pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "known (issue 16 note): with the active-zone solver (4cf9296) the held bucket's soil force "
-    "oscillates with a growing amplitude (16.4 +- 7.0 kN over 2 s, last samples -4.5 .. 33.9 kN); "
-    "strict: remove this mark when the coupling is steady again"))
+    "known (docs/lhd_taichi.md, explicit coupling): at physics_dt 1/64 s the soil sees the bucket's "
+    "velocity one physics step late and the held bucket's 8 Hz vertical mode grows (soil force std "
+    "3.3 -> 23.8 kN over 2 s); at 1/128 s it decays. strict: remove this mark when the coupling is steady"))
 def test_bucket_resting_in_pile_is_stable(env):
     """The bucket pushed 1 m into the pile, raised off the drift floor and held: the soil, not
     PyBullet's floor, carries it (no floor contact, a steady upward soil force of the order of
