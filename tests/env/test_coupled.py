@@ -108,16 +108,14 @@ def _bucket_floor_force(veh) -> float:
     return float(sum(c[9] for c in veh._p_contacts(veh.body, veh.floor) if c[3] == veh.link["bucket"]))
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "known (docs/lhd_taichi.md, explicit coupling): at physics_dt 1/64 s the soil sees the bucket's "
-    "velocity one physics step late and the held bucket's 8 Hz vertical mode grows (soil force std "
-    "3.3 -> 23.8 kN over 2 s); at 1/128 s it decays. strict: remove this mark when the coupling is steady"))
-def test_bucket_resting_in_pile_is_stable(env):
-    """The bucket pushed 1 m into the pile, raised off the drift floor and held: the soil, not
-    PyBullet's floor, carries it (no floor contact, a steady upward soil force of the order of
-    its contents' weight), and the bucket neither drifts nor shakes (the coupling's stability)."""
+@pytest.fixture(scope="module")
+def held_bucket(world):
+    """The bucket pushed 1 m into the pile, raised off the drift floor and held for 2 s (32 control steps):
+    per control step the bucket tip's height, the soil's vertical force on the bucket, PyBullet's floor force
+    on the bucket and the loaded mass (run once; the two tests below read it)."""
+    env = MuckingEnv(CFG, world=world, seed=0)
     env.reset_pile(pile_shape="convex", seed=4)
-    obs, _ = env.reset(seed=4, options={"target_y": 0.0})
+    env.reset(seed=4, options={"target_y": 0.0})
     toe = CFG.pile.toe_x
     for _ in range(200):  # drive in with the bucket low until the tip is 1 m into the pile
         m = env.measurements()
@@ -140,11 +138,28 @@ def test_bucket_resting_in_pile_is_stable(env):
     w = np.mean(mass) * 9.81
     print(f"resting bucket: tip z {z.mean():.3f} m, soil Fz {fz.mean():.0f} +- {fz.std():.0f} N, contents "
           f"weight {w:.0f} N, floor force on the bucket max {floor.max():.0f} N")
+    return {"z": z, "fz": fz, "floor": floor, "w": w}
+
+
+def test_bucket_resting_in_pile_is_carried_by_the_soil(held_bucket):
+    """The held bucket rests on the soil, not on PyBullet's floor: no floor contact, an upward soil force of
+    the order of its contents' weight, and no drift (it fails with the soil's wrench not applied: the bucket
+    then sinks onto the floor)."""
+    z, fz, floor, w = (held_bucket[k] for k in ("z", "fz", "floor", "w"))
     assert floor.max() == 0.0, "the bucket rests on PyBullet's floor, not on the soil"
     assert np.all(np.isfinite(fz)) and w > 2e3, f"the bucket holds {w / 9.81:.0f} kg of soil"
     # measured: the soil under and around the held bucket pushes it up (16 kN, the contents weigh 7 kN)
     assert fz.mean() > 0.3 * w, f"soil force {fz.mean():.0f} N up on a bucket holding {w:.0f} N of soil"
     assert abs(z[-1] - z[0]) < 0.02, f"bucket drifted {z[-1] - z[0]:.3f} m while resting"
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
+    "known (docs/lhd_taichi.md, explicit coupling): at physics_dt 1/64 s the soil sees the bucket's "
+    "velocity one physics step late and the held bucket's 8 Hz vertical mode grows (soil force std "
+    "3.3 -> 23.8 kN over 2 s); at 1/128 s it decays. strict: remove this mark when the coupling is steady"))
+def test_held_bucket_soil_force_is_steady(held_bucket):
+    """The coupling's stability: the held bucket neither shakes nor feels an oscillating soil force."""
+    z, fz = held_bucket["z"], held_bucket["fz"]
     assert np.std(np.diff(z)) < 0.005, "bucket height oscillates"
     assert np.std(fz) < 0.25 * fz.mean(), f"soil force oscillates: {fz.round(0)}"
 
