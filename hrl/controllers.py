@@ -83,6 +83,18 @@ class SacLoading:
             self.teacher.bind(env)
         return self
 
+    @property
+    def observation_keys(self):
+        """The env's observation keys this MA reads (None: all of them): not its teacher's `ma_obs_exclude`
+        keys, unless the teacher itself reads them."""
+        if self.teacher is None or not self.teacher.exclude:
+            return None
+        t_keys = getattr(self.teacher.ctl, "observation_keys", None)
+        if t_keys is None:
+            return None
+        own = [k for k in getattr(self.agent.obs_space, "spaces", {}) if k not in self.teacher.extras]
+        return tuple(sorted(set(own) | set(t_keys)))
+
     def reset(self, target_y: float) -> None:
         if self.teacher is not None:
             self.teacher.reset(target_y)

@@ -62,6 +62,16 @@ def make_env(spec: EnvSpec) -> gym.Env:
         raise ValueError(f"cannot make environment '{spec.id}': {e}") from None
 
 
+def observe_only(env: gym.Env, keys) -> bool:
+    """Let the env render only these observation keys if it can skip the others (lhd's `MuckingEnv.observe_only`:
+    the parts nobody reads become zeros). Returns whether it could."""
+    fn = getattr(env.unwrapped, "observe_only", None)
+    if callable(fn):
+        fn(keys)
+        return True
+    return False
+
+
 def check_loading_env(env: gym.Env) -> None:
     u = env.unwrapped
     missing = [m for m in ("reset_pile", "position_observation") if not callable(getattr(u, m, None))]

@@ -27,7 +27,7 @@ import numpy as np
 
 from hrl.config import EvalConfig
 from hrl.controllers import load_loading_controller, load_position_controller
-from hrl.envs import check_loading_env, loading_record, make_env, target_range
+from hrl.envs import check_loading_env, loading_record, make_env, observe_only, target_range
 
 META_KEYS = ("ma", "positions", "loadings_per_pile", "piles", "density", "seed", "env")
 
@@ -112,6 +112,11 @@ class EvalSession:
             self.yrange = target_range(self.env, cfg.target_y_range)
             self.ma = load_loading_controller(cfg.ma, cfg.device)
             self.pos = load_position_controller(cfg.positions, self.yrange, cfg.device)
+            # an env that can leave observation parts unrendered skips those the MA never reads (the ALC reads
+            # none); a recording keeps them all (it stores the MA's depth image)
+            keys = getattr(self.ma, "observation_keys", None)
+            if keys is not None and recorder is None:
+                observe_only(self.env, keys)
         except Exception:
             self.env.close()
             raise

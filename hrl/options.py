@@ -25,8 +25,8 @@ from gymnasium import spaces
 
 from hrl import checkpoint as ckpt
 from hrl.config import Lesson, TrainConfig
-from hrl.envs import (check_loading_env, from_target, loading_record, make_env, position_space, target_range,
-                      to_target)
+from hrl.envs import (check_loading_env, from_target, loading_record, make_env, observe_only, position_space,
+                      target_range, to_target)
 from hrl.sac import SAC
 from hrl.trainer import Run
 
@@ -41,6 +41,10 @@ class OptionsTrainer(Run):
             from hrl.teacher import Teacher, TeacherWrapper
             self.teacher = Teacher(cfg.teacher, self.env.action_space, cfg.residual_beta, cfg.ma_obs_extras,
                                    device=cfg.device, exclude=cfg.ma_obs_exclude)
+            t_keys = getattr(self.teacher.ctl, "observation_keys", None)
+            if self.teacher.exclude and t_keys is not None:  # nobody reads the excluded parts: not rendered
+                observe_only(self.env, [k for k in self.env.observation_space.spaces if k not in self.teacher.exclude]
+                              + list(t_keys))
             self.env = TeacherWrapper(self.env, self.teacher)
         self.yrange = target_range(self.env, cfg.target_y_range)
         if cfg.init_mpa and cfg.high_level != "mpa":
@@ -65,6 +69,9 @@ class OptionsTrainer(Run):
             from hrl.controllers import load_loading_controller
             self.ma_controller = load_loading_controller(cfg.ma_controller, cfg.device)
             del self.agents["ma"]
+            keys = getattr(self.ma_controller, "observation_keys", None)
+            if keys is not None:
+                observe_only(self.env, keys)
         self.mpa = None
         if cfg.high_level == "mpa":
             self.mpa = SAC(position_space(self.env), spaces.Box(-1.0, 1.0, (1,), np.float32), mpa_cfg,

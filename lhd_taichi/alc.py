@@ -25,7 +25,7 @@ out farthest (the shallowest face), which also flattens the pile's edge (the MPA
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any, Mapping
 
 import numpy as np
@@ -35,6 +35,13 @@ from lhd_common.config import check_finite, load_config, require
 from .measurements import Measurements
 
 APPROACH, DIG, EXIT = "approach", "dig", "exit"
+
+
+def measurements_only(env_cfg):
+    """An EnvConfig for an environment the ALC alone drives: the ALC reads the privileged measurements, never
+    the rendered observation, so the depth image and the lidar go unrendered (`EnvConfig.unrendered`); the
+    loadings are the same to the bit (tests/env/test_coupled.py::test_unrendered_parts_read_zeros_and_change_nothing_else)."""
+    return replace(env_cfg, unrendered=["depth", "lidar"])
 
 
 @dataclass
@@ -86,6 +93,9 @@ def _wrap(a: float) -> float:
 
 class ALC:
     """Admittance controller. Call `reset(target_y)` (or let `bind` do it) at each loading."""
+
+    #: the environment's observation keys it reads: none (it reads `env.measurements()`)
+    observation_keys: tuple = ()
 
     def __init__(self, cfg: ALCConfig | Mapping[str, Any] | str | None = None, *, position_mode: str = "edge",
                  target_range: float = 2.5, seed: int | None = None):

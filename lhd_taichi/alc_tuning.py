@@ -108,8 +108,9 @@ def _worker_init(env_config: str, env_overrides: dict) -> None:
         torch.set_num_threads(1)
     except ImportError:
         pass
+    from .alc import measurements_only
     from .config import load_env_config
-    _WORKER["cfg"] = load_env_config(env_config, env_overrides)
+    _WORKER["cfg"] = measurements_only(load_env_config(env_config, env_overrides))  # the ALC renders nothing
     _WORKER["env"] = None
 
 

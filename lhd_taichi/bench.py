@@ -254,8 +254,10 @@ def main_alc(argv: list[str]) -> int:
     a = p.parse_args(argv)
     from .alc import load_alc_config
     from .config import PILE_SHAPES, load_env_config
+    from .alc import measurements_only
     cfg = load_env_config(a.config, {**_overrides(a.set), "pile": {**_overrides(a.set).get("pile", {}),
                                                                      "loadings_per_pile": max(a.loadings, 1)}})
+    cfg = measurements_only(cfg)  # the ALC renders nothing
     t0 = time.perf_counter()
     f = open(a.out, "w") if a.out else None
     try:

@@ -116,6 +116,10 @@ class EnvConfig:
     end_hold_time: float = 0.25           # s, held still for this long
     end_still_speed: float = 0.05         # m/s (cylinders, vehicle) below which the bucket counts as still
     depth_dtype: str = "float32"          # "float32" in [0, 1] or "uint8" in [0, 255]
+    # MA observation parts not rendered ("depth", "lidar"): returned as zeros of their space, for controllers
+    # that read neither (the ALC reads the privileged measurements; a MA that excludes them). Rendering the
+    # surface, the depth image and the lidar was 17 % of an ALC loading's time (py-spy, 17 Dec).
+    unrendered: list[str] = field(default_factory=list)
     # joystick deadband of the throttle, lift and tilt commands (|a| below it is 0, the rest rescaled to [0, 1]):
     # as on real machine controls, a near-zero command holds; without it a learned policy's -0.02 throttle at
     # the end state crept the 50 t machine backwards and it never held still (docs/results.md)
@@ -152,6 +156,8 @@ class EnvConfig:
         require(self.target_y_range >= 0, "'target_y_range' must be >= 0")
         require(0 < self.end_tilt_fraction <= 1, "'end_tilt_fraction' must be in (0, 1]")
         require(self.depth_dtype in ("float32", "uint8"), f"'depth_dtype' must be float32 or uint8, got {self.depth_dtype}")
+        bad = [k for k in self.unrendered if k not in ("depth", "lidar")]
+        require(not bad, f"'unrendered' holds {bad}: only 'depth' and 'lidar' can go unrendered")
         require(len(self.scalar_scale) == 11, f"'scalar_scale' needs 11 values, got {len(self.scalar_scale)}")
 
     @property

@@ -88,6 +88,9 @@ class LoadingCore:
         self.mpa_cam = DepthCamera(cfg.mpa_camera, cfg.depth_dtype)
         self.lidar = Lidar(cfg.lidar)
         self.stacker = FrameStacker(cfg.frame_stack, N_SCALARS)
+        self._zeros = {"depth": self.ma_cam.encode(np.zeros(self.ma_cam.shape[1:])),
+                       "lidar": np.zeros(self.lidar.n, dtype=np.float32)}
+        self.unrendered = set(cfg.unrendered)  # observation parts read as zeros (MuckingEnv.observe_only)
         self.scale = np.asarray(cfg.scalar_scale, dtype=np.float64)
         self.pool = PilePool(cfg.pile.pool_dir, cfg.pile.pool_size)
         self.rng = np.random.default_rng(rng_seed)
@@ -202,19 +205,32 @@ class LoadingCore:
             return Scene(self.drift_mesh, heightmap_mesh(h, x0, y0, dx), veh)
         return self.scene_cache.scene(hm, veh)
 
+    @property
+    def unrendered_zeros(self) -> dict[str, np.ndarray]:
+        """What an unrendered part (cfg.unrendered) reads: zeros of its space, a fresh copy each step."""
+        return {k: v.copy() for k, v in self._zeros.items()}
+
     def observation(self) -> dict[str, np.ndarray]:
         m = self.last_m
         prof = profiler_of(self.world)
+        skip = self.unrendered  # parts nobody reads: zeros of their space, no surface built for them
+        out = {"scalars": self.stacker.stacked().copy()}
+        if "depth" in skip and "lidar" in skip:
+            out.update(self.unrendered_zeros)
+            return {k: out[k] for k in ("depth", "lidar", "scalars")}
         with prof("surface"):
             sc = self.scene(with_vehicle=self.cfg.ma_camera.include_vehicle)
         with prof("lidar"):
-            if hasattr(self.world, "lidar_rays"):  # the vehicle's own rays, intersected with drift + pile
-                lidar = self.lidar.scan_rays(sc, *self.world.lidar_rays(self.i))
+            if "lidar" in skip:
+                out["lidar"] = self.unrendered_zeros["lidar"]
+            elif hasattr(self.world, "lidar_rays"):  # the vehicle's own rays, intersected with drift + pile
+                out["lidar"] = self.lidar.scan_rays(sc, *self.world.lidar_rays(self.i))
             else:
-                lidar = self.lidar.scan(sc, m.front_pos, m.front_yaw)
+                out["lidar"] = self.lidar.scan(sc, m.front_pos, m.front_yaw)
         with prof("cameras"):
-            depth = self.ma_cam.render(sc, m.front_pos, m.front_yaw)
-        return {"depth": depth, "lidar": lidar, "scalars": self.stacker.stacked().copy()}
+            out["depth"] = (self.unrendered_zeros["depth"] if "depth" in skip
+                            else self.ma_cam.render(sc, m.front_pos, m.front_yaw))
+        return {k: out[k] for k in ("depth", "lidar", "scalars")}
 
     def mpa_observation(self) -> np.ndarray:
         sc = self.scene(with_vehicle=self.cfg.mpa_camera.include_vehicle)

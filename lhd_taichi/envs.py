@@ -73,6 +73,20 @@ class MuckingEnv(gym.Env):
         self._needs_reset = True
         self._parked = False
 
+    #: observation parts that can go unrendered (`observe_only`); the scalars are always computed
+    SKIPPABLE = ("depth", "lidar")
+
+    def observe_only(self, keys) -> None:
+        """Render only these observation parts from now on: the others of `SKIPPABLE` read zeros of their
+        space (for a controller that never reads them: the ALC reads `measurements()`, a MA trained without
+        the depth image). ``observe_only(self.observation_space.keys())`` renders everything again."""
+        keys = set(keys)
+        unknown = keys - set(self.observation_space.spaces)
+        if unknown:
+            raise ValueError(f"observe_only: {sorted(unknown)} are not observation keys "
+                             f"({sorted(self.observation_space.spaces)})")
+        self.core.unrendered = {k for k in self.SKIPPABLE if k not in keys}
+
     # privileged access for scripted controllers (the ALC) and the MPA env
     @property
     def target_y(self) -> float:

@@ -319,3 +319,36 @@ def test_batched_envs_share_one_world(world):
     import torch
     td, rew, done, extras = rsl.step(torch.zeros(2, 4))
     assert rew.shape == (2,) and not done.any()
+
+
+# last: it must not change the shared world's history before the tests above
+def test_unrendered_parts_read_zeros_and_change_nothing_else(env):
+    """`observe_only`: parts nobody reads are not rendered (zeros of their space); the dynamics, scalars, rewards
+    and the soil are those of the fully rendered run to the bit. Bad keys are refused by name."""
+    def run(keys):
+        env.observe_only(keys)
+        env.reset_pile(pile_shape="left_skewed", seed=7)
+        obs, _ = env.reset(seed=7, options={"target_y": 0.5})
+        rng = np.random.default_rng(3)
+        out = []
+        for _ in range(40):
+            obs, r, te, tr, info = env.step(np.array([0.8, 0.0, 0.0, 0.0]) + 0.2 * rng.uniform(-1, 1, 4))
+            assert env.observation_space.contains(obs)
+            out.append((obs, r, info["loaded_mass"]))
+        return out, env.world.soil.export(0)["x"]
+    try:
+        full, x_full = run(env.observation_space.spaces)
+        none, x_none = run(())
+        lidar_only, _ = run(("lidar", "scalars"))
+    finally:
+        env.observe_only(env.observation_space.spaces)
+    np.testing.assert_array_equal(x_full, x_none)
+    assert any(o["depth"].any() for o, _, _ in full) and any(o["lidar"].any() for o, _, _ in full)
+    for (of, rf, mf), (on, rn, mn), (ol, _, _) in zip(full, none, lidar_only):
+        assert rf == rn and mf == mn and np.array_equal(of["scalars"], on["scalars"])
+        assert not on["depth"].any() and not on["lidar"].any()
+        assert not ol["depth"].any() and np.array_equal(ol["lidar"], of["lidar"])
+    with pytest.raises(ValueError, match="not observation keys"):
+        env.observe_only(["dpeth"])
+    with pytest.raises(ValueError, match="'unrendered' holds"):
+        load_env_config("env_test", {"unrendered": ["scalars"]})
