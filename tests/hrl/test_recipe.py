@@ -131,6 +131,10 @@ def test_excluded_keys_leave_the_ma_observation_and_ship_with_the_policy(tmp_pat
     tr.train()
     ctl = load_loading_controller(f"sac:{tmp_path / 'nx'}")
     assert ctl.teacher.exclude == ["depth"]
+    # what the env must render for it (observe_only): unknown while the teacher may read anything
+    assert getattr(ctl.teacher.ctl, "observation_keys", None) is None and ctl.observation_keys is None
+    ctl.teacher.ctl.observation_keys = ()  # a teacher that reads no observation (lhd's ALC)
+    assert ctl.observation_keys == ("lidar", "scalars")
     env = ToyLoadingEnv(max_steps=20)
     obs, _ = env.reset(seed=3, options={"target_y": 0.5})
     ctl.bind(env)
