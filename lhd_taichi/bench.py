@@ -252,9 +252,8 @@ def main_alc(argv: list[str]) -> int:
     p.add_argument("--out", default="", help="also write the per-loading records (JSON lines) here")
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE")
     a = p.parse_args(argv)
-    from .alc import load_alc_config
+    from .alc import load_alc_config, measurements_only
     from .config import PILE_SHAPES, load_env_config
-    from .alc import measurements_only
     cfg = load_env_config(a.config, {**_overrides(a.set), "pile": {**_overrides(a.set).get("pile", {}),
                                                                      "loadings_per_pile": max(a.loadings, 1)}})
     cfg = measurements_only(cfg)  # the ALC renders nothing
