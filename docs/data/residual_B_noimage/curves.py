@@ -43,7 +43,7 @@ def main(run: str, out: str) -> None:
     ax[0, 0].plot(np.arange(1, len(m) + 1), m, ".", alpha=0.5, label="per loading")
     if len(m) >= 10:
         ax[0, 0].plot(np.arange(10, len(m) + 1), np.convolve(m, np.ones(10) / 10, "valid"), label="running mean of 10")
-    ax[0, 0].set(xlabel="loading (prior loadings of the teacher first)", ylabel="payload [t]"); ax[0, 0].legend()
+    ax[0, 0].set(xlabel="online loading (training piles, the curriculum's lessons at 60 and 150)", ylabel="payload [t]"); ax[0, 0].legend()
     for t, lab in (("diag/q_start", "Q at the start state"), ("diag/mc_return_start", "MC return from the start"),
                    ("diag/q_mean", "Q, loading mean"), ("diag/mc_return_mean", "MC return, loading mean")):
         if t in s:
