@@ -41,7 +41,8 @@ def measurements_only(env_cfg):
     """An EnvConfig for an environment the ALC alone drives: the ALC reads the privileged measurements, never
     the rendered observation, so the depth image and the lidar go unrendered (`EnvConfig.unrendered`); the
     loadings are the same to the bit (tests/env/test_coupled.py::test_unrendered_parts_read_zeros_and_change_nothing_else)."""
-    return replace(env_cfg, unrendered=["depth", "lidar"])
+    from .config import UNRENDERABLE
+    return replace(env_cfg, unrendered=list(UNRENDERABLE))
 
 
 @dataclass

@@ -100,6 +100,10 @@ class PileConfig:
             require(s in PILE_SHAPES, f"unknown pile shape '{s}' (known: {', '.join(PILE_SHAPES)})")
 
 
+#: MA observation parts that can go unrendered (the scalars are always computed)
+UNRENDERABLE = ("depth", "lidar")
+
+
 @dataclass
 class EnvConfig:
     """The coupled world and the Mucking / MuckingPosition environments."""
@@ -156,8 +160,8 @@ class EnvConfig:
         require(self.target_y_range >= 0, "'target_y_range' must be >= 0")
         require(0 < self.end_tilt_fraction <= 1, "'end_tilt_fraction' must be in (0, 1]")
         require(self.depth_dtype in ("float32", "uint8"), f"'depth_dtype' must be float32 or uint8, got {self.depth_dtype}")
-        bad = [k for k in self.unrendered if k not in ("depth", "lidar")]
-        require(not bad, f"'unrendered' holds {bad}: only 'depth' and 'lidar' can go unrendered")
+        bad = [k for k in self.unrendered if k not in UNRENDERABLE]
+        require(not bad, f"'unrendered' holds {bad}: only {list(UNRENDERABLE)} can go unrendered")
         require(len(self.scalar_scale) == 11, f"'scalar_scale' needs 11 values, got {len(self.scalar_scale)}")
 
     @property

@@ -205,10 +205,9 @@ class LoadingCore:
             return Scene(self.drift_mesh, heightmap_mesh(h, x0, y0, dx), veh)
         return self.scene_cache.scene(hm, veh)
 
-    @property
-    def unrendered_zeros(self) -> dict[str, np.ndarray]:
+    def unrendered_zero(self, key: str) -> np.ndarray:
         """What an unrendered part (cfg.unrendered) reads: zeros of its space, a fresh copy each step."""
-        return {k: v.copy() for k, v in self._zeros.items()}
+        return self._zeros[key].copy()
 
     def observation(self) -> dict[str, np.ndarray]:
         m = self.last_m
@@ -216,19 +215,18 @@ class LoadingCore:
         skip = self.unrendered  # parts nobody reads: zeros of their space, no surface built for them
         out = {"scalars": self.stacker.stacked().copy()}
         if "depth" in skip and "lidar" in skip:
-            out.update(self.unrendered_zeros)
-            return {k: out[k] for k in ("depth", "lidar", "scalars")}
+            return {"depth": self.unrendered_zero("depth"), "lidar": self.unrendered_zero("lidar"), **out}
         with prof("surface"):
             sc = self.scene(with_vehicle=self.cfg.ma_camera.include_vehicle)
         with prof("lidar"):
             if "lidar" in skip:
-                out["lidar"] = self.unrendered_zeros["lidar"]
+                out["lidar"] = self.unrendered_zero("lidar")
             elif hasattr(self.world, "lidar_rays"):  # the vehicle's own rays, intersected with drift + pile
                 out["lidar"] = self.lidar.scan_rays(sc, *self.world.lidar_rays(self.i))
             else:
                 out["lidar"] = self.lidar.scan(sc, m.front_pos, m.front_yaw)
         with prof("cameras"):
-            out["depth"] = (self.unrendered_zeros["depth"] if "depth" in skip
+            out["depth"] = (self.unrendered_zero("depth") if "depth" in skip
                             else self.ma_cam.render(sc, m.front_pos, m.front_yaw))
         return {k: out[k] for k in ("depth", "lidar", "scalars")}
 

@@ -29,7 +29,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from .config import EnvConfig, load_env_config
+from .config import UNRENDERABLE, EnvConfig, load_env_config
 from .core import N_SCALARS, LoadingCore
 from .measurements import Measurements
 
@@ -73,11 +73,8 @@ class MuckingEnv(gym.Env):
         self._needs_reset = True
         self._parked = False
 
-    #: observation parts that can go unrendered (`observe_only`); the scalars are always computed
-    SKIPPABLE = ("depth", "lidar")
-
     def observe_only(self, keys) -> None:
-        """Render only these observation parts from now on: the others of `SKIPPABLE` read zeros of their
+        """Render only these observation parts from now on: the others of `config.UNRENDERABLE` read zeros of their
         space (for a controller that never reads them: the ALC reads `measurements()`, a MA trained without
         the depth image). ``observe_only(self.observation_space.keys())`` renders everything again."""
         keys = set(keys)
@@ -85,7 +82,7 @@ class MuckingEnv(gym.Env):
         if unknown:
             raise ValueError(f"observe_only: {sorted(unknown)} are not observation keys "
                              f"({sorted(self.observation_space.spaces)})")
-        self.core.unrendered = {k for k in self.SKIPPABLE if k not in keys}
+        self.core.unrendered = {k for k in UNRENDERABLE if k not in keys}
 
     # privileged access for scripted controllers (the ALC) and the MPA env
     @property
