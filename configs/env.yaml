@@ -2,7 +2,8 @@
 # SI units. See docs/lhd_taichi.md.
 preset: train              # soil_mpm / vehicle resolution preset
 control_dt: 0.0625         # s, 16 Hz [paper]
-physics_dt: 0.015625       # s, 4 PyBullet steps per control step (paper: 0.02 s)
+physics_dt: 0.0078125      # s, 8 PyBullet + soil steps per control step (paper: 0.02 s); 1/64 s lets the
+                           # explicit coupling pump the held bucket's 8 Hz mode (docs/lhd_taichi.md §1)
 max_duration: 48.0         # s, no end state by then = failed loading [paper]
 capacity: 17500.0          # kg, l = mass / capacity [paper]
 frame_stack: 4             # [paper]

@@ -109,7 +109,8 @@ class EnvConfig:
     """The coupled world and the Mucking / MuckingPosition environments."""
     preset: str = "train"                 # soil/vehicle resolution preset handed to soil_mpm and vehicle
     control_dt: float = 1.0 / 16.0        # s, 16 Hz [paper]
-    physics_dt: float = 1.0 / 64.0        # s, PyBullet step (paper: 0.02 s; must divide control_dt)
+    physics_dt: float = 1.0 / 128.0       # s, PyBullet + soil step (paper: 0.02 s; must divide control_dt;
+                                          # 1/64 s: the explicit coupling is unstable, docs/lhd_taichi.md §1)
     max_duration: float = 48.0            # s, no end state by then = failed loading [paper]
     capacity: float = 17500.0             # kg, fill fraction l = mass / capacity [paper]
     frame_stack: int = 4                  # scalar observations stacked over the last 4 control steps [paper]

@@ -1,7 +1,7 @@
 """The coupled world: N loaders (one PyBullet client each, `vehicle.loader.Loader`) and one soil
 solver with a leading environment axis (`soil_mpm.solver.MPMSolver`), stepped in lockstep.
 
-Coupling (explicit, staggered), per physics step of `physics_dt` (default 1/64 s, 4 per
+Coupling (explicit, staggered), per physics step of `physics_dt` (default 1/128 s, 8 per
 16 Hz control step), for every environment at once:
 
 1. read the bucket link's pose and (linear, angular) velocity from PyBullet;
@@ -12,13 +12,12 @@ Coupling (explicit, staggered), per physics step of `physics_dt` (default 1/64 s
 3. apply that wrench to the bucket link (`apply_bucket_wrench`) and take the PyBullet step.
 
 So the vehicle feels, during step k, the soil's reaction to the tool motion of step k computed
-from the state at the start of step k (a one-step lag in the force's dependence on the
-vehicle's response). Why it is stable at the defaults: the soil's force is a momentum exchange
-of the grid nodes the tool overlaps (bounded by the soil mass near the tool times its
-velocity change per step), not a penalty spring, so there is no contact stiffness whose
-k·dt²/m could exceed the explicit limit; the 50 t vehicle's response to it over 1/64 s is
-small. `tests/env/test_coupled.py` checks that a bucket resting in the pile neither oscillates
-nor sinks through.
+from the velocity at the start of step k, while PyBullet's semi-implicit Euler moves the bucket at
+the velocity of step k+1: the soil sees the tool one physics step late. On the soil's elastic
+support (about 2.6e7 N/m under a held bucket) that lag pumps the bucket's 8 Hz vertical mode at
+1/64 s (it grows) and not at 1/128 s (it decays); hence the default (docs/lhd_taichi.md §1).
+`tests/env/test_coupled.py` checks that a bucket resting in the pile neither oscillates nor
+sinks through.
 
 Loaded mass = the mass of the particles inside the convex hull of the bucket's `hull_points`
 (the paper's definition). After each loading the particles inside the hull are removed

@@ -153,12 +153,9 @@ def test_bucket_resting_in_pile_is_carried_by_the_soil(held_bucket):
     assert abs(z[-1] - z[0]) < 0.02, f"bucket drifted {z[-1] - z[0]:.3f} m while resting"
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "known (docs/lhd_taichi.md, explicit coupling): at physics_dt 1/64 s the soil sees the bucket's "
-    "velocity one physics step late and the held bucket's 8 Hz vertical mode grows (soil force std "
-    "3.3 -> 23.8 kN over 2 s); at 1/128 s it decays. strict: remove this mark when the coupling is steady"))
 def test_held_bucket_soil_force_is_steady(held_bucket):
-    """The coupling's stability: the held bucket neither shakes nor feels an oscillating soil force."""
+    """The coupling's stability: the held bucket neither shakes nor feels an oscillating soil force. It fails at
+    physics_dt 1/64 s (the default until 2026-12-18: the 8 Hz mode grows, soil force std 3.3 -> 23.8 kN over 2 s)."""
     z, fz = held_bucket["z"], held_bucket["fz"]
     assert np.std(np.diff(z)) < 0.005, "bucket height oscillates"
     assert np.std(fz) < 0.25 * fz.mean(), f"soil force oscillates: {fz.round(0)}"

@@ -137,7 +137,7 @@ def test_frame_stacker_order_and_errors():
 
 def test_env_config_validation():
     cfg = load_env_config("env")
-    assert cfg.physics_steps_per_control == 4 and cfg.max_steps == 768
+    assert cfg.physics_steps_per_control == 8 and cfg.max_steps == 768
     with pytest.raises(ConfigError, match="physics_dt"):
         load_env_config("env", {"physics_dt": 0.03})
     with pytest.raises(ConfigError, match="nonsense"):
