@@ -49,9 +49,9 @@ def train_main(argv: list[str]) -> int:
 
 def train(cfg, resume: bool = False, ray: dict | None = None) -> dict:
     """One run; `ray` (hrl.distributed: {"address", "workers"}) collects the episodes on Ray rollout workers."""
-    if ray is not None and cfg.kind != "sac":
-        raise ValueError(f"--ray: kind '{cfg.kind}' does not run on Ray yet (kind 'sac' does: rollout workers "
-                         f"and one learner, docs/ray.md)")
+    if ray is not None and cfg.kind not in ("sac", "options"):
+        raise ValueError(f"--ray: kind '{cfg.kind}' does not run on Ray (kinds 'sac' and 'options' do: rollout "
+                         f"workers and one learner, docs/ray.md)")
     if cfg.kind == "sac":
         from hrl.trainer import SACTrainer
         if ray is not None:
@@ -61,7 +61,10 @@ def train(cfg, resume: bool = False, ray: dict | None = None) -> dict:
         return SACTrainer(cfg).train(resume)
     if cfg.kind == "options":
         from hrl.options import OptionsTrainer
-        return OptionsTrainer(cfg).train(resume)
+        if ray is not None:
+            from hrl.distributed import connect
+            connect(ray.get("address"))  # first: a bad address fails before the env and networks are built
+        return OptionsTrainer(cfg).train(resume, ray=ray)
     from hrl.ppo import train_ppo
     return train_ppo(cfg, resume)
 

@@ -113,8 +113,9 @@ def where() -> str:
 
 class ItemPool:
     """Runs items on a set of actors: `make_actor()` builds one, `call(actor, item)` submits an item and returns
-    an ObjectRef. `results(items)` yields (item, result) as they arrive (any order). An actor that died for good
-    (its restarts spent) is replaced and its item requeued (max_item_attempts per item)."""
+    an ObjectRef. `results(items)` yields (item, result) as they arrive (any order); a worker's next item is
+    submitted before its result is yielded, so the worker never waits for the caller (a learner's updates). An
+    actor that died for good (its restarts spent) is replaced and its item requeued (max_item_attempts per item)."""
 
     def __init__(self, make_actor, call, workers: int, max_item_attempts: int = 3):
         self.make_actor, self.call, self.workers, self.max_item_attempts = make_actor, call, workers, max_item_attempts
@@ -154,9 +155,9 @@ class ItemPool:
                 queue.appendleft(item)
                 submit(actor)
                 continue
-            yield item, result
-            if queue:
+            if queue:  # the worker's next item first: it runs while the caller handles this result
                 submit(actor)
+            yield item, result
 
     def close(self) -> None:
         import ray
@@ -316,10 +317,11 @@ def train_sac_on_ray(trainer, resume: bool = False, address: str | None = None, 
 
     The learner (this process) keeps the replay buffer, the networks and the checkpoints. Each worker runs one
     whole episode (loading) at a time with the policy of the moment it was handed out; the learner adds the
-    episode's transitions to the buffer when it returns, runs `updates_per_step` updates per transition, and
-    hands that worker its next episode with the current weights. The policy version counts the learner's
-    insertions (one per episode), so an episode's *staleness* is the number of episodes inserted while it ran:
-    with W workers it is about W - 1. It is logged per episode (TensorBoard `ray/staleness`) and counted
+    episode's transitions to the buffer when it returns and runs `updates_per_step` updates per transition; that
+    worker was handed its next episode just before, with the weights of that moment (so it does not wait for the
+    updates). The policy version counts the learner's insertions (one per episode), so an episode's *staleness*
+    is the number of episodes inserted between its weights and its return: with W workers about W. It is logged
+    per episode (TensorBoard `ray/staleness`) and counted
     (counters `ray_episodes`, `ray_staleness_sum`, `ray_staleness_max`; `ray_staleness_mean` in the result).
     Episode seeds follow the episode counter as in the serial run, but the policies acting differ (they lag), so
     a Ray run is not bit-identical to a serial one."""
@@ -386,6 +388,7 @@ def train_sac_on_ray(trainer, resume: bool = False, address: str | None = None, 
     info: dict = {}
     try:
         for _task, res in pool.results(Feed()):
+            res = _writable(res)  # (Ray's zero-copy arrays are read-only)
             codes = res["first"]
             agent.observe(codes)
             for a, r, nxt, term in res["rows"]:
@@ -422,6 +425,158 @@ def train_sac_on_ray(trainer, resume: bool = False, address: str | None = None, 
             trainer.writer.close()
     return dict(c, mean_return_last5=float(np.mean(list(trainer.returns)[-5:])),
                 ray_staleness_mean=c["ray_staleness_sum"] / max(1, c["ray_episodes"]), ray_workers=n)
+
+
+# ---- lhd train (kind options): rollout workers over whole loadings, the OptionsTrainer as the learner ------------
+class _OptionsWorker:
+    """An OptionsTrainer of its own (env, teacher, acting copies of the MA and the MPA with tiny buffers) that
+    collects whole loadings (`OptionsTrainer.collect_loading(learn=False)`) with the weights it is sent. It keeps
+    its own pile across loadings, replaced on the curriculum's cadence of the learner's loading count."""
+
+    def __init__(self, cfg):
+        _worker_setup()
+        from hrl.options import OptionsTrainer
+        self.tr = OptionsTrainer(cfg)
+        self.versions = {"ma": -1, "mpa": -1}
+
+    def pid(self) -> int:
+        return os.getpid()
+
+    def rollout(self, task: dict, weights: dict) -> dict:
+        import numpy as np
+        import torch
+        tr, c0, t0 = self.tr, time.process_time(), time.perf_counter()
+        for name, agent in (("ma", tr.ma), ("mpa", tr.mpa)):
+            if agent is not None and weights.get(name) is not None and self.versions[name] != task["version"]:
+                agent.load_state_dict(weights[name], networks_only=True)
+                self.versions[name] = task["version"]
+        torch.manual_seed(task["seed"])  # the policies' sampling noise: one stream per loading
+        tr.rng = np.random.default_rng(task["seed"])  # piles, positions, reset seeds
+        for agent in (tr.ma, tr.mpa):
+            if agent is not None:
+                agent.rng = np.random.default_rng(task["seed"] + 1)
+        tr.counters["loadings"] = task["loadings"]  # the curriculum's lesson is the learner's
+        tr.acting = task["acting"]
+        lo = tr.collect_loading(learn=False)
+        st = lo.pop("staged")
+        lo["staged"] = {"seen": [codes for _agent, codes in st.seen], "rows": [row for _buf, row in st.rows]}
+        return {"loading": lo, "version": task["version"], "index": task["index"], "worker": where(),
+                "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
+
+
+def worker_config(cfg, agent_cfgs: dict):
+    """The rollout worker's config: the learner's, with the agents' network shapes as built (init files
+    included) and buffers only as large as acting needs; no init files (the weights come from the learner), no
+    RLPD prior, no scripted MPA phase (it runs in the learner)."""
+    import dataclasses
+
+    def acting(a):
+        return dataclasses.replace(a, sac=dataclasses.replace(a.sac, buffer_size=a.sac.batch_size, prior_fraction=0.0))
+    return dataclasses.replace(cfg, init_ma=None, init_mpa=None, init_ma_full=False, mpa_prior_controller=None,
+                               mpa_prior_loadings=0, mpa_pretrain_updates=0, ma=acting(agent_cfgs["ma"]),
+                               mpa=acting(agent_cfgs["mpa"]), prior_loadings=0,
+                               progress=False)
+
+
+def collect_options_on_ray(trainer, more, bar=None, address: str | None = None, workers: int | None = None,
+                           num_cpus: int | None = None, max_restarts: int = 3, max_task_retries: int = 3) -> None:
+    """hrl.options.OptionsTrainer's online loadings collected by Ray rollout workers, until `more()` is false.
+
+    The learner (this process) keeps the buffers, the networks, the updates and the checkpoints: a loading that
+    comes back enters the buffers and is followed by the updates the serial run interleaves with its steps
+    (steps x updates_per_step for the MA; the MPA's per loading); that worker was handed its next loading just
+    before, with the weights of that moment, so the loadings and the updates overlap. Staleness as in kind sac:
+    the loadings inserted between a loading's weights and its return (about W with W workers), logged
+    (`ray/staleness`) and counted (`ray_episodes`, `ray_staleness_sum`, `ray_staleness_max`).
+    The workers' CPU time is counted in the run's CPU hours (`ray_worker_cpu_s`). Default workers: the
+    cluster's CPUs less one (the learner's updates take a core). Not bit-identical to the serial run: the
+    policies act with lag, each worker has its own pile, the updates follow a loading instead of each step."""
+    import ray
+    cfg, c = trainer.cfg, trainer.counters
+    for k in ("ray_episodes", "ray_staleness_sum", "ray_staleness_max"):
+        c.setdefault(k, 0)
+    c.setdefault("ray_worker_cpu_s", 0.0)
+    connect(address, num_cpus)
+    n = int(workers) if workers else max(1, int(ray.cluster_resources().get("CPU", 2)) - 1)
+    Worker = actor_class(_OptionsWorker, max_restarts, max_task_retries)
+    wcfg = worker_config(cfg, trainer.agent_cfgs)
+    version = [0]
+    cache = {"v": -1, "ref": None}
+
+    def weights():
+        if cache["v"] != version[0]:
+            w = {"ma": trainer.ma.policy_state(), "mpa": None if trainer.mpa is None else trainer.mpa.policy_state()}
+            cache["ref"], cache["v"] = ray.put(w), version[0]
+        return cache["ref"]
+
+    handed = [c["loadings"]]  # the next loading index to hand out
+
+    class Task:
+        def __init__(self):
+            self.index = handed[0]
+            handed[0] += 1
+
+        def __repr__(self):
+            return f"loading {self.index}"
+
+    def call(actor, task):
+        t = {"index": task.index, "seed": (cfg.seed * 1_000_003 + 7919 + task.index) % 2**31,
+             "loadings": c["loadings"], "version": version[0],
+             "acting": {"ma": trainer.ma_acts(), "mpa": True if trainer.mpa is None else trainer.mpa_acts()}}
+        return actor.rollout.remote(t, weights())
+
+    def wanted() -> bool:  # a loading budget is met exactly; a CPU budget may be passed by the loadings in flight
+        return more() and (not cfg.total_loadings or handed[0] < cfg.total_loadings)
+
+    class Feed:  # an endless queue for ItemPool: a new loading whenever a worker is free and one is wanted
+        def __init__(self):
+            self.first: deque = deque()
+
+        def __len__(self):
+            return n if wanted() else 0
+
+        def popleft(self):
+            return self.first.popleft() if self.first else Task()
+
+        def appendleft(self, task):  # a requeued loading (its worker died): run it again
+            self.first.appendleft(task)
+
+        def __bool__(self):
+            return bool(self.first) or wanted()
+
+    print(f"ray: loadings on {n} rollout workers, the learner here", file=sys.stderr, flush=True)
+    pool = ItemPool(lambda: Worker.remote(wcfg), call, n)
+    try:
+        for _task, res in pool.results(Feed()):
+            lo = _writable(res["loading"])  # (Ray's zero-copy arrays are read-only)
+            from hrl.options import Staged
+            st = Staged()
+            st.seen = [(trainer.ma, codes) for codes in lo["staged"]["seen"]]
+            st.rows = [(trainer.ma.buffer, row) for row in lo["staged"]["rows"]]
+            lo["staged"] = st
+            trainer.finish_loading(lo, bar)
+            stale = version[0] - res["version"]
+            version[0] += 1
+            c["ray_episodes"] += 1
+            c["ray_staleness_sum"] += stale
+            c["ray_staleness_max"] = max(c["ray_staleness_max"], stale)
+            c["ray_worker_cpu_s"] += res["cpu_s"]
+            trainer.log({"ray/staleness": stale, "ray/policy_version": version[0], "ray/loading_wall_s": res["wall_s"],
+                         "ray/loading_cpu_s": res["cpu_s"]}, c["steps"])
+            trainer.checkpoint_if_due()
+    finally:
+        pool.close()
+
+
+def _writable(x):
+    import numpy as np
+    if isinstance(x, np.ndarray):
+        return np.array(x)
+    if isinstance(x, dict):
+        return {k: _writable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)) and not hasattr(x, "_fields"):
+        return type(x)(_writable(v) for v in x)
+    return x
 
 
 def _chain_first(first, rest):

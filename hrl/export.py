@@ -126,7 +126,7 @@ def export(run_dir: str | Path, model_dir: str | Path, title: str | None = None,
             "ma_updates": int(c.get("ma_updates", 0)), "mpa_updates": int(c.get("mpa_updates", 0)),
             "pretrain_updates": int(c.get("pretrain_updates", 0)),
             "prior_loadings": int(state["config"].get("prior_loadings", 0) or 0),
-            "wall_hours": c["wall_s"] / 3600.0, "cpu_hours": c["cpu_s"] / 3600.0,
+            "wall_hours": c["wall_s"] / 3600.0, "cpu_hours": (c["cpu_s"] + c.get("ray_worker_cpu_s", 0.0)) / 3600.0,
             "sessions": int(sessions if sessions is not None else 1),   # working sessions (given by --sessions)
             "processes": int(c.get("sessions", 1)),  # train() calls: the first start and every --resume
             "note": "wall/CPU hours cover this run only (an init_ma/init_mpa run's predecessors are in their own "

@@ -60,6 +60,7 @@ class OptionsTrainer(Run):
                 raise ValueError(f"init_ma {cfg.init_ma} was trained with teacher {t_init}, this config has {t_here}: "
                                  "set teacher, residual_beta, ma_obs_extras and ma_obs_exclude to match")
         ma_cfg, mpa_cfg = (_with_net(c, init[n]) if n in init else c for n, c in (("ma", cfg.ma), ("mpa", cfg.mpa)))
+        self.agent_cfgs = {"ma": ma_cfg, "mpa": mpa_cfg}  # (the init files' network shapes: Ray workers build these)
         self.ma = SAC(self.env.observation_space, self.env.action_space, ma_cfg, cfg.device, seed=cfg.seed)
         if self.teacher is not None:  # shipped with the policy: `lhd eval --ma sac:...` rebuilds the same MA
             self.ma.policy_extras["teacher"] = self.teacher.state()
@@ -90,6 +91,7 @@ class OptionsTrainer(Run):
         self.counters["last_ckpt_loading"] = 0
         self.counters["ma_updates"] = self.counters["mpa_updates"] = 0
         self.counters["mpa_prior_loadings"] = self.counters["mpa_pretrain_updates"] = 0
+        self.acting = None     # a Ray rollout worker's {"ma": bool, "mpa": bool}: whether the policies act
         self.mpa_prior = None  # the scripted position rule the MPA learns from first (mpa_prior_controller)
         if cfg.mpa_prior_controller:
             from hrl.controllers import load_position_controller
@@ -107,6 +109,18 @@ class OptionsTrainer(Run):
     def from_prior_rule(self) -> bool:
         return self.mpa_prior is not None and self.counters["mpa_prior_loadings"] < self.cfg.mpa_prior_loadings
 
+    def ma_acts(self) -> bool:
+        """The MA acts with its policy (not random warm-up actions). A Ray rollout worker is told (its own buffer
+        is empty): `acting` holds the learner's answers."""
+        if self.acting is not None:
+            return self.acting["ma"]
+        return self.ma.ready() or self.pretrained["ma"]
+
+    def mpa_acts(self) -> bool:
+        if self.acting is not None:
+            return self.acting["mpa"]
+        return not self.cfg.train_mpa or self.mpa.ready() or self.pretrained["mpa"]
+
     def choose(self) -> tuple[np.ndarray, dict | None]:
         if self.mpa is None:
             return self.rng.uniform(-1.0, 1.0, (1,)).astype(np.float32), None
@@ -117,17 +131,25 @@ class OptionsTrainer(Run):
                 self.mpa_prior.bind(self.env)
             y = float(self.mpa_prior.choose_position(image))
             return np.array([from_target(y, self.yrange)], np.float32), codes
-        if self.cfg.train_mpa and not (self.mpa.ready() or self.pretrained["mpa"]):
+        if not self.mpa_acts():
             return self.mpa.random_action(), codes
         return self.mpa.act(codes, deterministic=not self.cfg.train_mpa), codes
 
     def run_loading(self, bar=None) -> dict:
+        """One loading on this process's env, the MA's updates interleaved with its steps (the serial run)."""
+        return self.finish_loading(self.collect_loading(learn=True, bar=bar), bar)
+
+    def collect_loading(self, learn: bool = True, bar=None) -> dict:
+        """The env side of one loading: the pile (replaced on the curriculum's cadence), the position, the MA's
+        steps. learn=True (the serial run) also runs the MA's updates after every step; a Ray rollout worker
+        collects with learn=False and the learner updates when the loading arrives (hrl.distributed)."""
         cfg, c, env, ma = self.cfg, self.counters, self.env, self.ma
         lesson_idx, les = self.lesson()
         if self.pile_loadings == 0 or self.pile_loadings >= les.loadings_per_pile or lesson_idx != self.pile_lesson:
             env.unwrapped.reset_pile(pile_shape=None, max_generation=les.max_generation, density=cfg.density,
                                      seed=int(self.rng.integers(2**31)))
             self.pile_loadings, self.pile_lesson = 0, lesson_idx
+        prior_rule = self.from_prior_rule()
         a_hi, p_codes = self.choose()
         y = to_target(float(a_hi[0]), self.yrange)
         obs, _ = env.reset(seed=int(self.rng.integers(2**31)), options={"target_y": y})
@@ -138,28 +160,32 @@ class OptionsTrainer(Run):
             if hasattr(ctl, "bind"):
                 ctl.bind(env)
             ctl.reset(y)
-        ret, done, info, upd = 0.0, False, {}, {}
+        ret, done, info, upd, steps = 0.0, False, {}, {}, 0
         staged = Staged()  # this loading's transitions: into the buffers at its end, unless the simulator failed
         while not done:
             if ctl is not None:
                 a = np.asarray(ctl.act(obs), np.float32)
             elif cfg.train_ma:
                 staged.observe(ma, codes)
-                a = ma.act(codes) if (ma.ready() or self.pretrained["ma"]) else ma.random_action()
+                a = ma.act(codes) if self.ma_acts() else ma.random_action()
             else:
                 a = ma.act(codes, deterministic=deterministic)
             obs, r, term, trunc, info = env.step(a)
             nxt = ma.encode(obs)
-            c["steps"] += 1
+            steps += 1
             ret += float(r)
             if cfg.train_ma:
                 staged.add(ma.buffer, codes, a, r, nxt, term, info.get("teacher_label"))
-                if ma.ready():
-                    for _ in range(ma.sac.updates_per_step):
-                        upd = ma.update(update_actor=c["ma_updates"] >= cfg.actor_warmup_updates)
-                        c["ma_updates"] += 1
-                    if c["steps"] % cfg.log_every == 0:
-                        self.log({f"ma/{k}": v for k, v in upd.items()}, c["steps"])
+                if learn:
+                    c["steps"] += 1
+                    if ma.ready():
+                        for _ in range(ma.sac.updates_per_step):
+                            upd = ma.update(update_actor=c["ma_updates"] >= cfg.actor_warmup_updates)
+                            c["ma_updates"] += 1
+                        if c["steps"] % cfg.log_every == 0:
+                            self.log({f"ma/{k}": v for k, v in upd.items()}, c["steps"])
+            elif learn:
+                c["steps"] += 1
             codes, done = nxt, bool(term or trunc)
             if bar is not None and not cfg.total_loadings:
                 bar.update(1)
@@ -167,21 +193,41 @@ class OptionsTrainer(Run):
         rec.update(target_y=y, ma_return=ret, lesson=lesson_idx, pile_index=self.pile_loadings,
                    mpa_reward=rec["fill_fraction"] * rec["flatness"])
         self.pile_loadings += 1
+        nxt_p = None
+        if rec["sim_error"]:
+            self.pile_loadings = 0  # the env dropped its pile: the next loading starts a fresh one
+        elif self.mpa is not None and cfg.train_mpa:
+            nxt_p = self.mpa.encode(env.unwrapped.position_observation())
+        return {"rec": rec, "ret": ret, "steps": steps, "counted": learn, "staged": staged, "p_codes": p_codes,
+                "a_hi": a_hi, "nxt_p": nxt_p, "prior_rule": prior_rule, "lesson": (lesson_idx, les), "y": y}
+
+    def finish_loading(self, lo: dict, bar=None) -> dict:
+        """The learner side of one loading: counters, the MA's and the MPA's buffers and updates, the logs."""
+        cfg, c, ma = self.cfg, self.counters, self.ma
+        rec, ret, staged, (lesson_idx, les), y = lo["rec"], lo["ret"], lo["staged"], lo["lesson"], lo["y"]
+        if not lo["counted"]:  # a rollout worker's loading: its steps and the MA's updates happen here
+            c["steps"] += lo["steps"]
         c["loadings"] += 1
         c["episodes"] += 1
         self.returns.append(ret)
         if rec["sim_error"]:  # the simulator failed: nothing of this loading enters any buffer (nor the normaliser)
             c["sim_error_loadings"] = c.get("sim_error_loadings", 0) + 1
             c["sim_error_steps_discarded"] = c.get("sim_error_steps_discarded", 0) + len(staged.rows)
-            self.pile_loadings = 0  # the env dropped its pile: the next loading starts a fresh one
         else:
             if cfg.train_ma and staged.rows and ma.ready():
                 self.log(q_against_returns(ma, staged.rows), c["steps"])
             staged.commit()
+        if not lo["counted"] and cfg.train_ma and ma.ready():  # the updates the serial run interleaves with the steps
+            upd = {}
+            for _ in range(lo["steps"] * ma.sac.updates_per_step):
+                upd = ma.update(update_actor=c["ma_updates"] >= cfg.actor_warmup_updates)
+                c["ma_updates"] += 1
+            if upd:
+                self.log({f"ma/{k}": v for k, v in upd.items()}, c["steps"])
         if self.mpa is not None and cfg.train_mpa and not rec["sim_error"]:
-            nxt_p = self.mpa.encode(env.unwrapped.position_observation())
+            p_codes, a_hi, nxt_p = lo["p_codes"], lo["a_hi"], lo["nxt_p"]
             self.mpa.observe(p_codes)
-            if self.from_prior_rule():  # the scripted rule's loading: the MPA's prior (demonstration) buffer
+            if lo["prior_rule"]:  # the scripted rule's loading: the MPA's prior (demonstration) buffer
                 self.mpa.prior.add(p_codes, a_hi, rec["mpa_reward"], nxt_p, False)
                 c["mpa_prior_loadings"] += 1
                 if not self.from_prior_rule():
@@ -189,6 +235,7 @@ class OptionsTrainer(Run):
             else:
                 self.mpa.buffer.add(p_codes, a_hi, rec["mpa_reward"], nxt_p, False)  # truncation, never terminal
             if self.mpa.ready():
+                upd = {}
                 for _ in range(self.mpa.sac.updates_per_step):
                     upd = self.mpa.update()
                     c["mpa_updates"] += 1
@@ -337,7 +384,9 @@ class OptionsTrainer(Run):
         self.rng.bit_generator.state = d["rng"]
         self.pile_loadings = 0  # the pile itself is not saved: a resumed run starts on a fresh pile
 
-    def train(self, resume: bool = False) -> dict:
+    def train(self, resume: bool = False, ray: dict | None = None) -> dict:
+        """The run: resume, the RLPD prior and pre-training, then loadings until the budget. ray (hrl.distributed:
+        {"address", "workers"}): the online loadings are collected by Ray rollout workers (docs/ray.md)."""
         cfg, c = self.cfg, self.counters
         if cfg.total_loadings <= 0 and cfg.total_steps <= 0:
             raise ValueError("kind 'options' needs total_loadings or total_steps > 0")
@@ -359,11 +408,13 @@ class OptionsTrainer(Run):
         total, initial = (cfg.total_loadings, c["loadings"]) if cfg.total_loadings else (cfg.total_steps, c["steps"])
         bar = self.progress_bar(total, initial, "loading" if cfg.total_loadings else "step")
         try:
-            while more():
+            # the MPA's scripted-rule loadings (and its pre-training after them) stay in this process
+            while more() and (ray is None or self.from_prior_rule()):
                 self.run_loading(bar)
-                if c["loadings"] - c["last_ckpt_loading"] >= cfg.checkpoint_every:
-                    c["last_ckpt_loading"] = c["loadings"]
-                    self.save()
+                self.checkpoint_if_due()
+            if ray is not None and more():
+                from hrl.distributed import collect_options_on_ray
+                collect_options_on_ray(self, more, bar, **ray)
             c["last_ckpt_loading"] = c["loadings"]
             self.save()
         finally:
@@ -372,6 +423,12 @@ class OptionsTrainer(Run):
             if self.writer is not None:
                 self.writer.close()
         return dict(c)
+
+    def checkpoint_if_due(self) -> None:
+        c = self.counters
+        if c["loadings"] - c["last_ckpt_loading"] >= self.cfg.checkpoint_every:
+            c["last_ckpt_loading"] = c["loadings"]
+            self.save()
 
 
 def q_against_returns(agent, rows) -> dict:

@@ -59,14 +59,16 @@ class Run:
         self._t0, self._c0 = t, c
 
     def elapsed(self) -> tuple[float, float]:
-        """(wall-clock s, CPU s) of this run so far, summed over resumes."""
+        """(wall-clock s, CPU s) of this run so far, summed over resumes. The CPU time is this process's plus its
+        Ray rollout workers' (counter `ray_worker_cpu_s`: each returned loading's CPU time in its worker)."""
+        workers = self.counters.get("ray_worker_cpu_s", 0.0)
         if self._t0 is None:
-            return self.counters["wall_s"], self.counters["cpu_s"]
+            return self.counters["wall_s"], self.counters["cpu_s"] + workers
         return (self.counters["wall_s"] + time.perf_counter() - self._t0,
-                self.counters["cpu_s"] + time.process_time() - self._c0)
+                self.counters["cpu_s"] + workers + time.process_time() - self._c0)
 
     def cpu_budget_spent(self) -> bool:
-        """max_cpu_hours reached (the process's CPU time, summed over resumes)."""
+        """max_cpu_hours reached (the process's CPU time and its Ray workers', summed over resumes)."""
         return bool(self.cfg.max_cpu_hours) and self.elapsed()[1] >= 3600 * self.cfg.max_cpu_hours
 
     # ---- logging ------------------------------------------------------------------------------------------
@@ -127,7 +129,7 @@ class Run:
 
     def write_summary(self, extra: dict | None = None):
         c = self.counters
-        d = {**c, "cpu_hours": c["cpu_s"] / 3600.0, "recent_returns": list(self.returns)[-20:],
+        d = {**c, "cpu_hours": (c["cpu_s"] + c.get("ray_worker_cpu_s", 0.0)) / 3600.0, "recent_returns": list(self.returns)[-20:],
              "mean_return_last5": float(np.mean(list(self.returns)[-5:])) if self.returns else None}
         if extra:
             d.update(extra)

@@ -263,7 +263,7 @@ def test_train_sac_with_ray_rollout_workers(local_ray, tmp_path, tiny):
     from hrl.cli import train
     r = train(_train_cfg(tmp_path, 150, tiny), ray={"address": "auto", "workers": 2})
     assert r["steps"] >= 150 and r["ray_workers"] == 2 and r["ray_episodes"] == r["episodes"] >= 5
-    # two workers: an episode's policy lags by the episodes inserted while it ran: about W - 1 when the
+    # two workers: an episode's policy lags by the episodes inserted since its weights: about W when the
     # workers run at the same pace, more when one starts late or runs slower (measured up to 5 here with
     # the Ray workers at niceness 0), never all of them
     assert 0 < r["ray_staleness_mean"] <= r["ray_staleness_max"] < r["ray_episodes"]
@@ -277,6 +277,39 @@ def test_train_sac_with_ray_rollout_workers(local_ray, tmp_path, tiny):
     assert len(ea.Scalars("ray/staleness")) == r["ray_episodes"]
     r2 = train(_train_cfg(tmp_path, 300, tiny), resume=True, ray={"address": "auto", "workers": 2})
     assert r2["steps"] >= 300 and r2["ray_episodes"] > r["ray_episodes"]
+
+
+# ---- lhd train --ray (kind options) -----------------------------------------------------------------------------
+def test_train_options_with_ray_rollout_workers(local_ray, tmp_path, tiny):
+    """The options trainer on Ray, stage 3's shape (the MPA and the MA both learning; the MPA's scripted-rule
+    loadings first, in the learner): every worker loading enters the learner's buffers once, the MA is updated
+    steps x updates_per_step times, the workers' CPU time is counted, staleness is logged, and a resume goes on."""
+    from hrl.cli import train
+    from hrl.config import load_train_config
+
+    def cfg(total):
+        raw = tiny(tmp_path / "o", total_loadings=total, checkpoint_every=3, high_level="mpa", train_ma=True,
+                   train_mpa=True, mpa_prior_controller="fixed:1.5", mpa_prior_loadings=2, mpa_pretrain_updates=20)
+        raw["mpa"]["sac"].update(prior_fraction=0.5, prior_buffer_size=50)
+        return load_train_config(raw)
+    r = train(cfg(8), ray={"address": "auto", "workers": 2})
+    assert r["loadings"] == 8 and r["ray_episodes"] == 6  # 2 scripted-rule loadings here, then 6 on the workers
+    assert r["mpa_prior_loadings"] == 2 and r["mpa_pretrain_updates"] == 20 and r["ray_worker_cpu_s"] > 0
+    assert 0 < r["ray_staleness_sum"] and r["ray_staleness_max"] < r["ray_episodes"]
+    from hrl import checkpoint as ckpt
+    st = ckpt.load(tmp_path / "o" / "checkpoints" / "last.pt")
+    assert st["agents"]["ma"]["buffer"]["size"] == r["steps"]  # every step of every loading, once
+    assert st["agents"]["mpa"]["buffer"]["size"] == 6 and st["agents"]["mpa"]["prior"]["size"] == 2
+    # the MA's updates: learning_starts 50 of 30-step loadings, then one update per step (the serial count)
+    assert 0 < r["ma_updates"] <= r["steps"] and r["mpa_updates"] > 0
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    ea = EventAccumulator(str(tmp_path / "o" / "tb"))
+    ea.Reload()
+    assert len(ea.Scalars("ray/staleness")) == 6 and len(ea.Scalars("loading/mass_t")) == 8
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["cpu_hours"] * 3600 > r["ray_worker_cpu_s"]  # the learner's and the workers' CPU
+    r2 = train(cfg(12), resume=True, ray={"address": "auto", "workers": 2})
+    assert r2["loadings"] == 12 and r2["ray_episodes"] == 10 and r2["sessions"] == 2
 
 
 # ---- bad input --------------------------------------------------------------------------------------------------
@@ -294,5 +327,5 @@ def test_unreachable_ray_address_is_named(tmp_path, capsys):
         t.main(["--ray", "127.0.0.1:9", "--state", str(tmp_path / "s.pkl"), "--out", str(tmp_path / "o.yaml")])
     assert train_main(["configs/train_pendulum.yaml", "--out", str(tmp_path / "t"), "--ray", "127.0.0.1:9"]) == 2
     assert "127.0.0.1:9" in capsys.readouterr().err
-    rc = train_main(["configs/train_stage1_fast.yaml", "--out", str(tmp_path / "o"), "--ray", "auto"])
-    assert rc == 2 and "kind 'options' does not run on Ray yet" in capsys.readouterr().err
+    rc = train_main(["configs/train_ppo.yaml", "--out", str(tmp_path / "o"), "--ray", "auto"])
+    assert rc == 2 and "kind 'ppo' does not run on Ray" in capsys.readouterr().err

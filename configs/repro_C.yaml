@@ -1,0 +1,44 @@
+# Controller C of the paper (issue 13): the Mucking Agent WITHOUT the energy penalty (w2 = 0), random positions
+# (the paper's table: "C: random positions + MA, no energy penalty"). configs/repro_B.yaml with only w2 changed
+# (and out_dir; the same seed, so both start from the same piles and draws). The recipe that beat the tuned ALC in issue 12
+# (configs/train_residual_B_noimage.yaml, docs/results.md "Residual SAC without the depth image"): a residual SAC
+# over the tuned admittance controller, no depth image, the teacher's loadings as the RLPD prior buffer. Here on the
+# 1/128 s physics step and with the issue's budget of 10 CPU-hours (the process's CPU time, Ray workers' included).
+kind: options
+seed: 31
+out_dir: runs/repro_C
+env: {id: lhd/Mucking-v0, kwargs: {config: env, overrides: {pile: {loadings_per_pile: 1000000}, reward: {energy_penalty: false}}}}
+total_loadings: 3000
+max_cpu_hours: 10.0        # issue 13's budget: CPU time of the learner and its workers, prior loadings and pre-training included
+checkpoint_every: 5
+log_every: 200
+high_level: random
+train_ma: true
+train_mpa: false
+# the teacher: stepped every control step; its action is the residual's base and every row's BC label (0 here)
+teacher: alc:configs/alc_tuned.yaml
+residual_beta: 0.5
+# what the ALC decides on, named (remove them for the paper's observation exactly)
+ma_obs_extras: [alc_action, alc_phase, alc_dig_time, alc_force, alc_ground_speed]
+ma_obs_exclude: [depth]
+ma:
+  preset: fast
+  # sigma >= 0.15 before the tanh: beta * sigma = 0.075 of executed command, above the 0.05 joystick deadband
+  # one critic and one actor update per control step: at DroQ's 4 (the preset's), the updates took 90 % of the
+  # training process's time (py-spy, 16 Dec: ~0.2 s per update beside another job), ~20 online loadings in 2 CPU-h
+  sac: {prior_fraction: 0.5, prior_buffer_size: 20000, bc_weight: 0.1, learning_starts: 256,
+        updates_per_step: 1, policy_frequency: 1, buffer_size: 100000, target_entropy: -8.0, sigma_min: 0.15,
+        critic_dropout: 0.0}
+  net: {zero_init_mean: true}
+# the teacher's own loadings (zero residual) fill the prior buffer; the critics learn its values offline
+# (no entropy term in the targets), the actor stays at zero residual (BC towards label 0)
+prior_loadings: 10
+pretrain_updates: 2000
+alpha_after_pretrain: 0.005
+actor_warmup_updates: 1000
+actor_lr_after_pretrain: 3.0e-5
+freeze_normalizer_after_pretrain: true
+curriculum:
+  - {until_loadings: 60,  loadings_per_pile: 10, max_generation: 0}
+  - {until_loadings: 150, loadings_per_pile: 15, max_generation: 1}
+  - {until_loadings: 0,   loadings_per_pile: 20, max_generation: 2}
