@@ -1,5 +1,5 @@
 # Evaluation protocol of the paper: density at the upper limit, 20 consecutive loadings per pile.
-preset: train
+preset: train_fast
 evaluation: true
 pile:
   loadings_per_pile: 20

@@ -107,7 +107,7 @@ UNRENDERABLE = ("depth", "lidar")
 @dataclass
 class EnvConfig:
     """The coupled world and the Mucking / MuckingPosition environments."""
-    preset: str = "train"                 # soil/vehicle resolution preset handed to soil_mpm and vehicle
+    preset: str = "train_fast"            # soil_mpm resolution preset (configs/soil.yaml presets; docs/soil_mpm.md)
     control_dt: float = 1.0 / 16.0        # s, 16 Hz [paper]
     physics_dt: float = 1.0 / 128.0       # s, PyBullet + soil step (paper: 0.02 s; must divide control_dt;
                                           # 1/64 s: the explicit coupling is unstable, docs/lhd_taichi.md §1)

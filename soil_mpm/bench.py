@@ -4,7 +4,7 @@ Prints one JSON line: particles, active_particles (mean during the dig), particl
 (all particles x substeps / wall s: the effective rate, terrain included),
 active_particle_substeps_per_s, realtime_factor (simulated s per wall s), threads,
 peak_rss_mb and context. The bucket is pushed at `--speed` into the pile's toe in soil steps
-of `--step` s (default 1/64 s, the coupled world's physics step), its pose set before every
+of `--step` s (default 1/128 s, the coupled world's physics step), its pose set before every
 step as the world does. Pile generation/settling (cached under .cache/piles) and kernel
 compilation are excluded from the timing and reported separately.
 
@@ -59,7 +59,7 @@ def _push(s, bucket, n_envs, speed, step, seconds):
             "force_tail": tail, "force_mean": forces.mean(axis=0), "compile_s": compile_s}
 
 
-def run(preset: str = "train", seconds: float = 2.0, speed: float = 1.6, n_envs: int = 1, step: float = 1.0 / 64,
+def run(preset: str = "train", seconds: float = 2.0, speed: float = 1.6, n_envs: int = 1, step: float = 1.0 / 128,
         threads: int | None = None, shape: str = "convex", sleep: bool = True, pile_mass: float | None = None,
         compare: bool = True, pile_depth: float | None = None, x_min: float | None = None) -> dict:
     from . import runtime
@@ -132,7 +132,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--preset", default="train", choices=["train", "train_fast", "fidelity"])
     ap.add_argument("--seconds", type=float, default=2.0, help="simulated seconds of digging")
     ap.add_argument("--speed", type=float, default=1.6, help="tool speed, m/s")
-    ap.add_argument("--step", type=float, default=1.0 / 64, help="soil step (s) between tool updates")
+    ap.add_argument("--step", type=float, default=1.0 / 128,
+                    help="soil step (s) between tool updates (the coupled world's physics_dt, configs/env.yaml)")
     ap.add_argument("--envs", type=int, default=1)
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--shape", default="convex")
