@@ -2,7 +2,8 @@
 
 bench env: control steps per second and the realtime factor (simulated s per wall-clock s)
 of one MuckingEnv and of N batched ones (MuckingVectorEnv, one soil solver), with the MA's full
-observation (depth image, lidar, stacked scalars) rendered every step, at the `train` preset.
+observation (depth image, lidar, stacked scalars) rendered every step, at the env config's soil preset
+(`train_fast` since 18 Dec; `--set preset=train` for the 8-particle lattice).
 The loader drives into the pile under the ALC so that the soil near the bucket is awake (an
 idle world would flatter the figure). Piles are built (settled) and cached before timing.
 
