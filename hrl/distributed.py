@@ -473,7 +473,8 @@ def worker_config(cfg, agent_cfgs: dict):
     def acting(a):
         return dataclasses.replace(a, sac=dataclasses.replace(a.sac, buffer_size=a.sac.batch_size, prior_fraction=0.0))
     return dataclasses.replace(cfg, init_ma=None, init_mpa=None, init_ma_full=False, mpa_prior_controller=None,
-                               mpa_prior_loadings=0, mpa_pretrain_updates=0, ma=acting(agent_cfgs["ma"]),
+                               mpa_prior_loadings=0, mpa_pretrain_updates=0, pretrain_updates=0, dagger_rounds=0,
+                               pretrain_final_updates=0, ma=acting(agent_cfgs["ma"]),
                                mpa=acting(agent_cfgs["mpa"]), prior_loadings=0,
                                progress=False)
 

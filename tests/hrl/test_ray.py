@@ -312,6 +312,26 @@ def test_train_options_with_ray_rollout_workers(local_ray, tmp_path, tiny):
     assert r2["loadings"] == 12 and r2["ray_episodes"] == 10 and r2["sessions"] == 2
 
 
+def test_every_loader_config_gives_a_valid_rollout_worker_config():
+    """A Ray rollout worker's config (no prior, no pre-training, acting-sized buffers, the learner's network
+    shapes) passes validation for every shipped options config: it did not for those that pre-train (the
+    worker refused to start: 'pretrain_updates needs a prior')."""
+    from hrl.config import load_train_config
+    from hrl.distributed import worker_config
+    names = []
+    for f in sorted((ROOT / "configs").glob("*.yaml")):
+        if not f.name.startswith(("train_", "repro_")):
+            continue
+        cfg = load_train_config(str(f))
+        if cfg.kind != "options":
+            continue
+        w = worker_config(cfg, {"ma": cfg.ma, "mpa": cfg.mpa})
+        assert w.pretrain_updates == 0 and w.prior_loadings == 0 and w.init_ma is None and w.ma.sac.prior_fraction == 0
+        assert w.teacher == cfg.teacher and w.ma.net == cfg.ma.net and w.env == cfg.env
+        names.append(f.name)
+    assert {"repro_B.yaml", "repro_C.yaml", "train_A.yaml", "train_residual_B_noimage.yaml"} <= set(names)
+
+
 # ---- bad input --------------------------------------------------------------------------------------------------
 def test_unreachable_ray_address_is_named(tmp_path, capsys):
     from hrl.cli import eval_main, train_main
