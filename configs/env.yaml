@@ -1,7 +1,7 @@
 # The coupled loading world and the Mucking / MuckingPosition environments (lhd_taichi.config.EnvConfig).
 # SI units. See docs/lhd_taichi.md.
-preset: train_fast         # soil_mpm resolution preset: the 0.32 m grid, 4 particles per cell (docs/soil_mpm.md,
-                           # presets: the same ALC loadings as `train`'s 8, 1.44x faster)
+preset: train_fast         # soil_mpm resolution preset: the 0.32 m grid, 4 particles per cell; against `train`'s 8:
+                           # loadings 1.6x cheaper, +5 % mass at the same targets (docs/soil_mpm.md, train_fast)
 control_dt: 0.0625         # s, 16 Hz [paper]
 physics_dt: 0.0078125      # s, 8 PyBullet + soil steps per control step (paper: 0.02 s); 1/64 s lets the
                            # explicit coupling pump the held bucket's 8 Hz mode (docs/lhd_taichi.md §1)
