@@ -20,8 +20,10 @@ import sys
 import time
 from collections import deque
 
-#: environment of every worker process: one Taichi thread, one torch/BLAS thread (the workers share the cores)
-WORKER_ENV = {"LHD_TI_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+#: environment of every worker process: one Taichi thread, one torch/BLAS thread (the workers share the cores);
+#: TI_ENABLE_PYBUF=0: Ray replaces a worker's sys.stdout, and Taichi then takes it for a notebook and pops its
+#: print buffer after every kernel call (taichi/lang/shell.py; measured +8 us on a 34 us launch)
+WORKER_ENV = {"LHD_TI_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "TI_ENABLE_PYBUF": "0"}
 
 
 #: a Ray started here (--ray without an address) on a busy machine: the raylet waits up to 15 s by default for its
