@@ -14,9 +14,12 @@ def _show(name, r):
     print(f"\n{name}: " + ", ".join(f"{k}={v:.4g}" for k, v in r.items() if isinstance(v, (int, float))))
 
 
-def test_hydrostatic_layer_stress_is_rho_g_z_within_5_percent():
-    r = scenarios.hydrostatic(height=1.6, dx=0.1)
-    _show("hydrostatic", r)
+# "train_fast": the coupled world's lattice (4 particles a cell, checkerboard) at the same dx; all of this file and
+# the blade files pass on it too (docs/soil_mpm.md, "The train_fast preset"), this one is kept in the suite
+@pytest.mark.parametrize("preset", ["fidelity", "train_fast"])
+def test_hydrostatic_layer_stress_is_rho_g_z_within_5_percent(preset):
+    r = scenarios.hydrostatic(height=1.6, dx=0.1, preset=preset)
+    _show(f"hydrostatic ({preset})", r)
     assert len(r["sigma_zz_pa"]) >= 8
     assert r["max_rel_error"] < 0.05
     # the bottom of the layer carries (close to) the whole column's weight
