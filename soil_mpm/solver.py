@@ -466,6 +466,10 @@ class MPMSolver(BoundaryMixin, ZoneMixin):
         else:
             self.has_edge[None] = 0
         self._tool_r = max(float(np.linalg.norm(np.asarray(p.center)) + np.linalg.norm(p.half_extents)) for p in tool.parts)
+        # where the tool's reference point may be: its parts inside the grid's padded interior
+        self._tool_bounds = (self.origin + (PAD - 1) * self.dx - self._tool_r,
+                             self.origin + np.array([self.NX, self.NY, self.NZ]) * self.dx - (PAD - 1) * self.dx
+                             + self._tool_r)
         self.tool_geometry = tool
 
     def set_tool_state(self, pos, quat, lin_vel=None, ang_vel=None, env: int | None = None) -> None:
@@ -477,29 +481,38 @@ class MPMSolver(BoundaryMixin, ZoneMixin):
             raise RuntimeError("set_tool_state: call set_tool_geometry first")
         envs = self._envs(env)
         k = len(envs)
-        pos = np.asarray(pos, dtype=np.float64).reshape(k, 3)
-        quat = np.asarray(quat, dtype=np.float64).reshape(k, 4)
-        lv = np.zeros((k, 3)) if lin_vel is None else np.asarray(lin_vel, dtype=np.float64).reshape(k, 3)
-        av = np.zeros((k, 3)) if ang_vel is None else np.asarray(ang_vel, dtype=np.float64).reshape(k, 3)
-        for name, a in (("pos", pos), ("quat", quat), ("lin_vel", lv), ("ang_vel", av)):
-            if not np.all(np.isfinite(a)):
-                raise ValueError(f"set_tool_state: '{name}' has NaN/inf")
-        qn = np.linalg.norm(quat, axis=1)
-        if np.any(qn < 1e-9):
+        # one (k, 13) array and one test of each kind: this runs every physics step (numpy's per-call cost
+        # dominated it: 150 us of checks around a 64 us upload, measured 18 Dec)
+        st = np.zeros((k, 13))
+        st[:, 0:3] = np.reshape(pos, (k, 3))
+        st[:, 3:7] = np.reshape(quat, (k, 4))
+        if lin_vel is not None:
+            st[:, 7:10] = np.reshape(lin_vel, (k, 3))
+        if ang_vel is not None:
+            st[:, 10:13] = np.reshape(ang_vel, (k, 3))
+        if not np.isfinite(st).all():
+            for name, sl in (("pos", slice(0, 3)), ("quat", slice(3, 7)), ("lin_vel", slice(7, 10)),
+                             ("ang_vel", slice(10, 13))):
+                if not np.isfinite(st[:, sl]).all():
+                    raise ValueError(f"set_tool_state: '{name}' has NaN/inf")
+        qn = np.linalg.norm(st[:, 3:7], axis=1)
+        if qn.min() < 1e-9:
             raise ValueError("set_tool_state: zero quaternion")
-        lo = self.origin + (PAD - 1) * self.dx - self._tool_r
-        hi = self.origin + np.array([self.NX, self.NY, self.NZ]) * self.dx - (PAD - 1) * self.dx + self._tool_r
-        out = np.any((pos < lo) | (pos > hi), axis=1)
+        st[:, 3:7] /= qn[:, None]
+        lo, hi = self._tool_bounds
+        p = st[:, 0:3]
+        out = ((p < lo) | (p > hi)).any(axis=1)
         if out.any():
             i = int(np.argmax(out))
-            raise ValueError(f"set_tool_state: the tool of env {envs[i]} at {pos[i].round(3).tolist()} lies outside the "
+            raise ValueError(f"set_tool_state: the tool of env {envs[i]} at {p[i].round(3).tolist()} lies outside the "
                              f"soil grid ({lo.round(2).tolist()} .. {hi.round(2).tolist()})")
         h = self._tool_host
-        h[envs, 0:3] = pos
-        h[envs, 3:7] = quat / qn[:, None]
-        h[envs, 7:10] = lv
-        h[envs, 10:13] = av
-        h[envs, 13] = 1.0
+        if k == self.E:
+            h[:, 0:13] = st
+            h[:, 13] = 1.0
+        else:
+            h[envs, 0:13] = st
+            h[envs, 13] = 1.0
         self.k_tool_upload(h)
 
     @ti.kernel

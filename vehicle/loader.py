@@ -554,9 +554,11 @@ class Loader:
     def bucket_velocity(self):
         """(linear velocity of the bucket link frame origin, angular velocity), world frame."""
         ls = self.bc.getLinkState(self.body, self.j_bucket, computeLinkVelocity=1, computeForwardKinematics=1)
-        v_com, w = np.array(ls[6]), np.array(ls[7])
-        r = np.array(ls[4]) - np.array(ls[0])  # from the CoM to the link frame origin
-        return v_com + np.cross(w, r), w
+        (vx, vy, vz), (wx, wy, wz) = ls[6], ls[7]
+        rx, ry, rz = (a - b for a, b in zip(ls[4], ls[0]))  # from the CoM to the link frame origin
+        # v_com + w x r, written out (np.cross costs ~20 us a call, and this runs every physics step)
+        return (np.array([vx + (wy * rz - wz * ry), vy + (wz * rx - wx * rz), vz + (wx * ry - wy * rx)]),
+                np.array([wx, wy, wz]))
 
     def bucket_geometry(self) -> ToolGeometry:
         """The bucket as plates + inner-hull points + cutting edge, in the bucket link frame."""
