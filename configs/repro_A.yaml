@@ -9,6 +9,7 @@ env: {id: lhd/Mucking-v0, kwargs: {config: env, overrides: {pile: {loadings_per_
 total_loadings: 3000
 max_cpu_hours: 4.0
 checkpoint_every: 5
+policy_snapshot_every: 25   # snapshots/ma_policy_L<n>.pt: the policies along the run, evaluated afterwards
 log_every: 200
 high_level: mpa
 train_ma: true

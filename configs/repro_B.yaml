@@ -11,6 +11,7 @@ env: {id: lhd/Mucking-v0, kwargs: {config: env, overrides: {pile: {loadings_per_
 total_loadings: 3000
 max_cpu_hours: 10.0        # issue 13's budget: CPU time of the learner and its workers, prior loadings and pre-training included
 checkpoint_every: 5
+policy_snapshot_every: 25   # snapshots/ma_policy_L<n>.pt: the policies along the run, evaluated afterwards
 log_every: 200
 high_level: random
 train_ma: true

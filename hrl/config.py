@@ -135,6 +135,7 @@ class TrainConfig:
     total_loadings: int = 0           # loadings (options kind)
     max_cpu_hours: float = 0.0        # CPU time of the training process (all its threads), summed over resumes
     checkpoint_every: int = 5_000     # steps (kind sac) or loadings (kind options) between checkpoints
+    policy_snapshot_every: int = 0    # kind options: keep <agent>_policy_L<loadings>.pt every this many loadings (0: off)
     log_every: int = 1_000            # steps between scalar logs
     progress: bool = True             # tqdm progress bar
     # agents
@@ -202,6 +203,7 @@ class TrainConfig:
         require(self.kind in ("sac", "options", "ppo"), f"kind must be 'sac', 'options' or 'ppo', got '{self.kind}'")
         require(self.high_level in ("mpa", "random"), f"high_level must be 'mpa' or 'random', got '{self.high_level}'")
         require(self.checkpoint_every > 0, "checkpoint_every must be positive")
+        require(self.policy_snapshot_every >= 0, "policy_snapshot_every must be >= 0 (0: no snapshots)")
         require(self.total_steps >= 0 and self.total_loadings >= 0 and self.max_cpu_hours >= 0,
                 "budgets must be >= 0")
         require(len(self.target_y_range) == 2 and self.target_y_range[0] < self.target_y_range[1],

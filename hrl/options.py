@@ -425,10 +425,15 @@ class OptionsTrainer(Run):
         return dict(c)
 
     def checkpoint_if_due(self) -> None:
-        c = self.counters
+        c, every = self.counters, self.cfg.policy_snapshot_every
         if c["loadings"] - c["last_ckpt_loading"] >= self.cfg.checkpoint_every:
             c["last_ckpt_loading"] = c["loadings"]
             self.save()
+        if every and c["loadings"] % every == 0 and c["loadings"] > 0:
+            # the policies along the run, to evaluate later (the last checkpoint is not always the best)
+            for name, a in self.agents.items():
+                ckpt.atomic_save({"kind": "sac_policy", "agent": name, **a.policy_state()},
+                                 self.out / "snapshots" / f"{name}_policy_L{c['loadings']}.pt")
 
 
 def q_against_returns(agent, rows) -> dict:

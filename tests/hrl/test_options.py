@@ -226,3 +226,21 @@ def test_a_cpu_hour_budget_stops_the_run_and_holds_across_resumes(tmp_path, tiny
     assert OptionsTrainer(load_train_config(raw)).train(resume=True)["loadings"] == 3
     with pytest.raises(ConfigError, match="budgets must be >= 0"):
         load_train_config(tiny(tmp_path, total_loadings=1, max_cpu_hours=-1.0))
+
+
+def test_policy_snapshots_along_the_run(tmp_path, tiny):
+    """policy_snapshot_every: the policies at every N loadings are kept (snapshots/ma_policy_L<n>.pt) and load as
+    controllers; they differ along a learning run (the last checkpoint is not always the one to ship)."""
+    from hrl.controllers import load_loading_controller
+    tr = OptionsTrainer(load_train_config(tiny(tmp_path / "s", total_loadings=6, checkpoint_every=3,
+                                               policy_snapshot_every=2)))
+    tr.train()
+    snaps = sorted((tmp_path / "s" / "snapshots").glob("ma_policy_L*.pt"))
+    assert [p.name for p in snaps] == ["ma_policy_L2.pt", "ma_policy_L4.pt", "ma_policy_L6.pt"]
+    import torch
+    a2, a6 = (torch.load(p, weights_only=False)["actor"] for p in (snaps[0], snaps[-1]))
+    assert any(not torch.equal(a2[k], a6[k]) for k in a2), "the policy did not change between loadings 2 and 6"
+    ctl = load_loading_controller(f"sac:{snaps[-1]}")
+    assert callable(ctl.act)
+    with pytest.raises(ConfigError, match="policy_snapshot_every"):
+        load_train_config(tiny(tmp_path / "b", total_loadings=1, policy_snapshot_every=-1))
