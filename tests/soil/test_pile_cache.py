@@ -133,7 +133,7 @@ def test_world_pile_key_uses_the_shared_key():
         return CoupledWorld._pile_key(w, "convex")
 
     base = key()
-    assert base.startswith("train_convex_") and key() == base
+    assert base.startswith(f"{load_env_config('env_test').preset}_convex_") and key() == base
     for over in ({"material": {"dilatancy_angle_deg": 5.0}}, {"material": {"tension_cutoff": 1e3}},
                  {"resolution": {"cfl": 0.3}}, {"resolution": {"max_dt": 4e-3}}, {"sleep": {"enabled": False}},
                  {"tool": {"margin_cells": 1.0}}, {"domain": {"gravity": 9.8}}, {"pile": {"rest_time": 0.5}}):
