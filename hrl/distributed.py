@@ -171,6 +171,41 @@ class ItemPool:
         self.actors = []
 
 
+class RolloutTask:
+    """One rollout (an episode or a loading) numbered in the run's order."""
+
+    def __init__(self, index: int, label: str):
+        self.index, self.label = index, label
+
+    def __repr__(self):
+        return f"{self.label} {self.index}"
+
+
+class RolloutFeed:
+    """An endless queue for ItemPool (the training rollouts): numbered tasks from `start` on, one whenever a worker
+    is free and `wanted()` holds; a requeued task (its worker died) runs first."""
+
+    def __init__(self, start: int, label: str, wanted, workers: int):
+        self.next, self.label, self.wanted, self.workers = start, label, wanted, workers
+        self.first: deque = deque()
+
+    def __len__(self):
+        return self.workers if self.wanted() else 0
+
+    def popleft(self) -> RolloutTask:
+        if self.first:
+            return self.first.popleft()
+        task = RolloutTask(self.next, self.label)
+        self.next += 1
+        return task
+
+    def appendleft(self, task: RolloutTask) -> None:
+        self.first.appendleft(task)
+
+    def __bool__(self):
+        return bool(self.first) or self.wanted()
+
+
 # ---- lhd eval ------------------------------------------------------------------------------------------------
 class _EvalWorker:
     """One evaluation world (hrl.evaluate.EvalSession), built on the first item and kept."""
@@ -350,46 +385,16 @@ def train_sac_on_ray(trainer, resume: bool = False, address: str | None = None, 
             weights["ref"], weights["v"] = ray.put(agent.policy_state()), version
         return weights["ref"]
 
-    handed = [c["episodes"]]  # the next episode index to hand out (episode seeds as in the serial run)
-
-    class Task:
-        def __init__(self):
-            self.episode = handed[0]
-            handed[0] += 1
-
-        def __repr__(self):
-            return f"episode {self.episode}"
-
-    def call(actor, task):
-        seed = (cfg.seed * 1_000_003 + task.episode) % 2**31
-        return actor.rollout.remote(task.episode, seed, version, current(), not agent.ready())
+    def call(actor, task):  # episode seeds follow the episode counter as in the serial run
+        seed = (cfg.seed * 1_000_003 + task.index) % 2**31
+        return actor.rollout.remote(task.index, seed, version, current(), not agent.ready())
 
     bar = trainer.progress_bar(total, c["steps"], "step")
     pool = ItemPool(lambda: Worker.remote(cfg), call, n)
-
-    def tasks():
-        while c["steps"] < total:
-            yield Task()
-
-    class Feed:  # an endless queue for ItemPool: a new episode whenever a worker is free and steps remain
-        def __init__(self):
-            self.it = tasks()
-
-        def __len__(self):
-            return n if c["steps"] < total else 0
-
-        def popleft(self):
-            return next(self.it)
-
-        def appendleft(self, task):  # a requeued episode (its worker died): run it again
-            self.it = _chain_first(task, self.it)
-
-        def __bool__(self):
-            return c["steps"] < total
-
+    feed = RolloutFeed(c["episodes"], "episode", lambda: c["steps"] < total, n)
     info: dict = {}
     try:
-        for _task, res in pool.results(Feed()):
+        for _task, res in pool.results(feed):
             res = _writable(res)  # (Ray's zero-copy arrays are read-only)
             codes = res["first"]
             agent.observe(codes)
@@ -495,6 +500,8 @@ def collect_options_on_ray(trainer, more, bar=None, address: str | None = None, 
     cluster's CPUs less one (the learner's updates take a core). Not bit-identical to the serial run: the
     policies act with lag, each worker has its own pile, the updates follow a loading instead of each step."""
     import ray
+
+    from hrl.options import Staged
     cfg, c = trainer.cfg, trainer.counters
     for k in ("ray_episodes", "ray_staleness_sum", "ray_staleness_max"):
         c.setdefault(k, 0)
@@ -512,16 +519,6 @@ def collect_options_on_ray(trainer, more, bar=None, address: str | None = None, 
             cache["ref"], cache["v"] = ray.put(w), version[0]
         return cache["ref"]
 
-    handed = [c["loadings"]]  # the next loading index to hand out
-
-    class Task:
-        def __init__(self):
-            self.index = handed[0]
-            handed[0] += 1
-
-        def __repr__(self):
-            return f"loading {self.index}"
-
     def call(actor, task):
         t = {"index": task.index, "seed": (cfg.seed * 1_000_003 + 7919 + task.index) % 2**31,
              "loadings": c["loadings"], "version": version[0],
@@ -529,30 +526,14 @@ def collect_options_on_ray(trainer, more, bar=None, address: str | None = None, 
         return actor.rollout.remote(t, weights())
 
     def wanted() -> bool:  # a loading budget is met exactly; a CPU budget may be passed by the loadings in flight
-        return more() and (not cfg.total_loadings or handed[0] < cfg.total_loadings)
+        return more() and (not cfg.total_loadings or feed.next < cfg.total_loadings)
 
-    class Feed:  # an endless queue for ItemPool: a new loading whenever a worker is free and one is wanted
-        def __init__(self):
-            self.first: deque = deque()
-
-        def __len__(self):
-            return n if wanted() else 0
-
-        def popleft(self):
-            return self.first.popleft() if self.first else Task()
-
-        def appendleft(self, task):  # a requeued loading (its worker died): run it again
-            self.first.appendleft(task)
-
-        def __bool__(self):
-            return bool(self.first) or wanted()
-
+    feed = RolloutFeed(c["loadings"], "loading", wanted, n)
     print(f"ray: loadings on {n} rollout workers, the learner here", file=sys.stderr, flush=True)
     pool = ItemPool(lambda: Worker.remote(wcfg), call, n)
     try:
-        for _task, res in pool.results(Feed()):
+        for _task, res in pool.results(feed):
             lo = _writable(res["loading"])  # (Ray's zero-copy arrays are read-only)
-            from hrl.options import Staged
             st = Staged()
             st.seen = [(trainer.ma, codes) for codes in lo["staged"]["seen"]]
             st.rows = [(trainer.ma.buffer, row) for row in lo["staged"]["rows"]]
@@ -582,6 +563,3 @@ def _writable(x):
     return x
 
 
-def _chain_first(first, rest):
-    yield first
-    yield from rest
