@@ -123,5 +123,34 @@ def test_compare_puts_controllers_side_by_side(tmp_path):
     row = next(line for line in md.splitlines() if line.startswith("| R |"))
     assert f"{mass.mean():.2f} ± {mass.std():.2f}" in row and f"{e_per_t:.3f}" in row
     assert "| A (paper) | 13.2 ± 1.8" in md
+    assert "| R | convex | 8 |" in md  # per initial pile (8 loadings: the first sequence)
     assert lhd(["compare", "nonsense", "--out", str(out)]) == 2
     assert lhd(["compare", f"X={tmp_path / 'missing'}", "--out", str(out)]) == 2
+    assert lhd(["compare", f"S={tmp_path / 'scripted'}", "--baseline", "Q", "--out", str(out)]) == 2
+
+
+def test_compare_pairs_loadings_with_the_same_targets(tmp_path):
+    """`lhd compare --baseline`: differences loading by loading, only where pile and target coincide."""
+    from lhd_taichi.cli import main as lhd
+    for name, pos, seed in (("r1", "random", 7), ("r2", "random", 7), ("fixed", "fixed:0.0", 7)):
+        assert lhd(["eval", "--env", TOY, "--ma", ALC, "--positions", pos, "--loadings", "6", "--seed", str(seed),
+                    "--out", str(tmp_path / name), "--no-progress"]) == 0
+    # the same plan but every second record's mass changed: the differences are those changes
+    recs = _recs(tmp_path / "r2")
+    for i, r in enumerate(recs):
+        r["mass"] += 1000.0 * (i % 2)
+    with open(tmp_path / "r2" / "loadings.jsonl", "w") as f:
+        f.write("".join(json.dumps(r) + "\n" for r in recs))
+    out = tmp_path / "cmp"
+    assert lhd(["compare", f"R1={tmp_path / 'r1'}", f"R2={tmp_path / 'r2'}", f"F={tmp_path / 'fixed'}",
+                "--baseline", "R1", "--out", str(out), "--no-paper"]) == 0
+    res = json.loads((out / "table.json").read_text())["paired"]["differences"]
+    d = np.array([1.0 * (i % 2) for i in range(6)])
+    assert res["R2"]["n_pairs"] == 6
+    assert res["R2"]["mass_t"]["mean"] == pytest.approx(d.mean())
+    assert res["R2"]["mass_t"]["se"] == pytest.approx(d.std(ddof=1) / np.sqrt(6))
+    assert res["R2"]["energy_MJ"]["mean"] == pytest.approx(0.0, abs=1e-12)
+    # fixed positions aim elsewhere than the random ones: no pair
+    assert res["F"]["n_common"] == 6 and res["F"]["n_pairs"] == 0
+    md = (out / "table.md").read_text()
+    assert "| R2 | 6 of 6 | +0.500 ± 0.224" in md and "| F | 0 of 6 (other targets)" in md
