@@ -19,6 +19,10 @@ class RuntimeConfigError(RuntimeError):
     """ti.init was already called with different settings."""
 
 
+#: sub-folder of the offline cache for the compile settings below that Taichi's cache key omits
+CACHE_TAG = "no-mt-loop"
+
+
 def init(arch: str | None = None, threads: int | None = None, seed: int | None = None,
          debug: bool = False, advanced_optimization: bool | None = None) -> dict:
     """Initialise Taichi once. ``arch``: "cpu" (default), "cuda", "vulkan", "gpu".
@@ -62,6 +66,15 @@ def init(arch: str | None = None, threads: int | None = None, seed: int | None =
                   offline_cache=True, log_level=ti.WARN, advanced_optimization=bool(advanced_optimization))
         if arch == "cpu":
             kw["cpu_max_num_threads"] = threads
+            # Taichi's CPU pass make_cpu_multithreading_loop cuts every range-for into contiguous chunks
+            # of at least 512 iterations, so a loop over a few P2G partitions (E * K iterations, each a
+            # whole chunk of the active list) ran as one chunk on one thread: the partitioned P2G and the
+            # fused G2P + P2G never used the second core (measured 18 Dec: cpu/wall 1.0 for 2-256
+            # iterations, 1.9 without the pass). Without it the runtime hands out block_dim tasks.
+            kw["make_cpu_multithreading_loop"] = False
+            # Taichi's offline-cache key leaves that setting out: kernels cached with it on would be
+            # reused, so this setting's kernels live in a folder of their own
+            kw["offline_cache_file_path"] = os.path.join(os.environ["TI_OFFLINE_CACHE_FILE_PATH"], CACHE_TAG)
         from .taichi_frontend import install
         install()  # memoised front-end lookups: about half of a solver's compile time (docs/soil_mpm.md)
         ti.init(**kw)

@@ -848,7 +848,7 @@ class MPMSolver(BoundaryMixin, ZoneMixin):
     @ti.kernel
     def k_p2g(self, dt: ti.f32, stamp: ti.i32):
         """P2G of every active particle (partition c of env e's list into grid copy c)."""
-        ti.loop_config(block_dim=1)
+        ti.loop_config(block_dim=1, block_dim_adaptive=False)  # one task a partition
         for e, c in ti.ndrange(self.E, self.K):
             lo, hi, pm = self._partition(e, c)
             for k in range(lo, hi):
@@ -903,7 +903,7 @@ class MPMSolver(BoundaryMixin, ZoneMixin):
                 self._tool_advance(e, dt)
         # 3. G2P (stress update, advection, errors, the merge test) [+ P2G of the next substep]
         if ti.static(scatter_next):
-            ti.loop_config(block_dim=1)
+            ti.loop_config(block_dim=1, block_dim_adaptive=False)  # one task a partition
             for e, c in ti.ndrange(self.E, self.K):
                 lo, hi, pm = self._partition(e, c)
                 for k in range(lo, hi):
