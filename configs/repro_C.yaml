@@ -3,13 +3,16 @@
 # (and out_dir; the same seed, so both start from the same piles and draws). The recipe that beat the tuned ALC in issue 12
 # (configs/train_residual_B_noimage.yaml, docs/results.md "Residual SAC without the depth image"): a residual SAC
 # over the tuned admittance controller, no depth image, the teacher's loadings as the RLPD prior buffer. Here on the
-# 1/128 s physics step and with the issue's budget of 10 CPU-hours (the process's CPU time, Ray workers' included).
+# 1/128 s physics step, within the issue's budget (max_cpu_hours below).
 kind: options
 seed: 31
 out_dir: runs/repro_C
 env: {id: lhd/Mucking-v0, kwargs: {config: env, overrides: {pile: {loadings_per_pile: 1000000}, reward: {energy_penalty: false}}}}
 total_loadings: 3000
-max_cpu_hours: 10.0        # issue 13's budget: CPU time of the learner and its workers, prior loadings and pre-training included
+max_cpu_hours: 3.0         # CPU time of the learner and its workers, prior loadings and pre-training included:
+                           # 3 of issue 13's 10 CPU-hours, so that A's MA (this run + configs/repro_A.yaml's 4)
+                           # stays within 10; B and C get the same budget (the training curve was flat from
+                           # loading ~50 to 340: docs/results.md)
 checkpoint_every: 5
 policy_snapshot_every: 25   # snapshots/ma_policy_L<n>.pt: the policies along the run, evaluated afterwards
 log_every: 200
