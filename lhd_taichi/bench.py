@@ -188,17 +188,19 @@ def _overrides(pairs: list[str]) -> dict:
 def run_alc_loadings(cfg, alc_cfg, piles=("convex", "concave", "left_skewed", "right_skewed"), loadings: int = 10,
                      seed: int = 0, position_mode: str = "edge", progress: bool = True, env=None,
                      record_file=None, pile_offset: int = 0) -> list[dict]:
-    """The ALC over len(piles) x loadings consecutive loadings; one record per loading."""
+    """The ALC over len(piles) x loadings consecutive loadings; one record per loading. Pile i (counted from
+    `pile_offset`) depends on nothing before it (its pile, seeds and, with random positions, the ALC's draws
+    are seeded by i), so piles run apart (`lhd bench alc --workers`) give the same records."""
     from .alc import ALC
     from .envs import MuckingEnv
     from tqdm import tqdm
     own = env is None
     if own:
         env = MuckingEnv(cfg, seed=seed)
-    alc = ALC(alc_cfg, position_mode=position_mode, target_range=cfg.target_y_range, seed=seed).bind(env)
     recs = []
     bar = tqdm(total=len(piles) * loadings, desc="ALC loadings", disable=not progress, file=sys.stderr)
     for pi, shape in enumerate(piles, start=pile_offset):
+        alc = ALC(alc_cfg, position_mode=position_mode, target_range=cfg.target_y_range, seed=seed + 1000 * pi).bind(env)
         env.unwrapped.reset_pile(pile_shape=shape, seed=seed + 1000 * pi)
         for k in range(loadings):
             y = float(alc.choose_position(env=env)[0]) * cfg.target_y_range
@@ -224,6 +226,48 @@ def run_alc_loadings(cfg, alc_cfg, piles=("convex", "concave", "left_skewed", "r
     if own:
         env.close()
     return recs
+
+
+_WORKER_ENV = {}
+
+
+def _alc_worker_init() -> None:
+    os.environ["LHD_TI_THREADS"] = "1"  # one Taichi thread per worker process: the workers share the cores
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+def _alc_pile(job: tuple) -> list[dict]:
+    """One pile's sequence in a worker process (its world is kept for the worker's next pile)."""
+    cfg, alc_cfg, shape, pi, loadings, seed, position_mode = job
+    from .envs import MuckingEnv
+    if "env" not in _WORKER_ENV:
+        _WORKER_ENV["env"] = MuckingEnv(cfg, seed=seed)
+    return run_alc_loadings(cfg, alc_cfg, piles=[shape], loadings=loadings, seed=seed, position_mode=position_mode,
+                            progress=False, env=_WORKER_ENV["env"], pile_offset=pi)
+
+
+def run_alc_parallel(cfg, alc_cfg, piles, loadings: int, seed: int, position_mode: str, workers: int,
+                     pile_offset: int = 0, record_file=None, progress: bool = True) -> list[dict]:
+    """run_alc_loadings with the piles spread over `workers` spawned processes (one world and one Taichi thread
+    each). Records come back in pile order, the same as one process gives (tests/env/test_bench_alc.py); each
+    pile's records are written to `record_file` when it ends."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from tqdm import tqdm
+    jobs = [(cfg, alc_cfg, shape, pi, loadings, seed, position_mode) for pi, shape in enumerate(piles, start=pile_offset)]
+    done = {}
+    bar = tqdm(total=len(jobs), desc="ALC piles", disable=not progress, file=sys.stderr)
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_alc_worker_init) as ex:
+        futs = {ex.submit(_alc_pile, j): j[3] for j in jobs}
+        for fut in as_completed(futs):
+            recs = fut.result()
+            done[futs[fut]] = recs
+            if record_file is not None:
+                record_file.write("".join(json.dumps(r) + "\n" for r in recs))
+                record_file.flush()
+            bar.update(1)
+    bar.close()
+    return [r for pi in sorted(done) for r in done[pi]]
 
 
 def summarize(recs: list[dict]) -> dict:
@@ -252,7 +296,15 @@ def main_alc(argv: list[str]) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="", help="also write the per-loading records (JSON lines) here")
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE")
+    p.add_argument("--workers", type=int, default=0,
+                   help="worker processes, one pile at a time each (default 0: one per core, at most one per pile; "
+                        "1: this process)")
     a = p.parse_args(argv)
+    if a.workers < 0:
+        p.error(f"--workers must be >= 0, got {a.workers}")
+    if a.piles < 1 or a.loadings < 1:
+        p.error(f"--piles and --loadings must be >= 1, got {a.piles} and {a.loadings}")
+    workers = a.workers or min(os.cpu_count() or 1, a.piles)
     from .alc import load_alc_config, measurements_only
     from .config import PILE_SHAPES, load_env_config
     cfg = load_env_config(a.config, {**_overrides(a.set), "pile": {**_overrides(a.set).get("pile", {}),
@@ -260,15 +312,22 @@ def main_alc(argv: list[str]) -> int:
     cfg = measurements_only(cfg)  # the ALC renders nothing
     t0 = time.perf_counter()
     f = open(a.out, "w") if a.out else None
+    piles = [PILE_SHAPES[i % 4] for i in range(a.first_pile, a.first_pile + a.piles)]
     try:
-        recs = run_alc_loadings(cfg, load_alc_config(a.alc),
-                                piles=[PILE_SHAPES[i % 4] for i in range(a.first_pile, a.first_pile + a.piles)],
-                                loadings=a.loadings, seed=a.seed, position_mode=a.positions, record_file=f,
-                                pile_offset=a.first_pile)
+        if workers > 1:
+            recs = run_alc_parallel(cfg, load_alc_config(a.alc), piles, a.loadings, a.seed, a.positions, workers,
+                                    pile_offset=a.first_pile, record_file=f)
+        else:
+            recs = run_alc_loadings(cfg, load_alc_config(a.alc), piles=piles, loadings=a.loadings, seed=a.seed,
+                                    position_mode=a.positions, record_file=f, pile_offset=a.first_pile)
     finally:
         if f is not None:
             f.close()
+    if f is not None and workers > 1:  # written as the piles ended: rewrite in pile order
+        with open(a.out, "w") as g:
+            g.write("".join(json.dumps(r) + "\n" for r in recs))
     out = {"bench": "alc", "config": a.config, "alc": a.alc, "positions": a.positions, **summarize(recs),
-           "wall_s": round(time.perf_counter() - t0, 1)}
+           "workers": workers, "wall_s": round(time.perf_counter() - t0, 1),
+           "wall_s_per_loading": round((time.perf_counter() - t0) / max(len(recs), 1), 2)}
     print(json.dumps(out), flush=True)
     return 0
