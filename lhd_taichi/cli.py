@@ -27,8 +27,21 @@ BENCHES = {
 }
 
 
+def _limit_blas_threads() -> None:
+    """numpy's OpenBLAS to LHD_BLAS_THREADS threads (default 1). Its matrices here are tiny (hull tests, poses), so
+    more threads gain nothing, and its idle worker threads spin (py-spy/perf, 18 Dec: blas_thread_server took
+    5 % of a soil benchmark's samples) on the core that a second job or worker needs."""
+    import os
+    n = os.environ.get("LHD_BLAS_THREADS", "1")
+    if not n.isdigit() or int(n) < 1:
+        raise SystemExit(f"lhd: LHD_BLAS_THREADS must be a whole number >= 1, got {n!r}")
+    from threadpoolctl import threadpool_limits
+    threadpool_limits(limits=int(n), user_api="blas")
+
+
 def _call(target: str, argv: list[str]) -> int:
     mod_name, fn_name = target.split(":")
+    _limit_blas_threads()
     try:
         mod = importlib.import_module(mod_name)
         fn = getattr(mod, fn_name)
