@@ -25,7 +25,7 @@ $(STAMP): pyproject.toml
 	@[ -x $(BIN)/python ] || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip 2>&1 | grep -v '^WARNING: Location' || true
 	$(BIN)/python -m pip install -q -e ".[test,viewer,ray]" 2>&1 | grep -v '^WARNING: Location' || true
-	$(BIN)/python -c "import soil_mpm, vehicle, lhd_taichi, hrl, taichi, pybullet, open3d, torch, gymnasium, rsl_rl"
+	$(BIN)/python -c "import soil_mpm, vehicle, lhd_taichi, hrl, taichi, pybullet, open3d, torch, gymnasium, rsl_rl, threadpoolctl"
 	@touch $(STAMP)
 
 venv: sysdeps $(STAMP)
