@@ -73,8 +73,11 @@ def init(arch: str | None = None, threads: int | None = None, seed: int | None =
             # iterations, 1.9 without the pass). Without it the runtime hands out block_dim tasks.
             kw["make_cpu_multithreading_loop"] = False
             # Taichi's offline-cache key leaves that setting out: kernels cached with it on would be
-            # reused, so this setting's kernels live in a folder of their own
-            kw["offline_cache_file_path"] = os.path.join(os.environ["TI_OFFLINE_CACHE_FILE_PATH"], CACHE_TAG)
+            # reused, so this setting's kernels live in a folder of their own (set through the variable
+            # itself: Taichi warns when an argument overrides it; child processes inherit the folder)
+            base = os.environ["TI_OFFLINE_CACHE_FILE_PATH"].rstrip(os.sep)
+            if os.path.basename(base) != CACHE_TAG:
+                os.environ["TI_OFFLINE_CACHE_FILE_PATH"] = os.path.join(base, CACHE_TAG)
         from .taichi_frontend import install
         install()  # memoised front-end lookups: about half of a solver's compile time (docs/soil_mpm.md)
         ti.init(**kw)
