@@ -18,6 +18,7 @@ Privileged per-env access goes through `call`: `venv.call("measurements")` (a tu
 """
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 from typing import Any, Mapping
@@ -31,6 +32,21 @@ from .profiling import profiler_of
 
 #: environment variables a worker process starts with (one thread for Taichi, BLAS and OpenMP)
 WORKER_ENV = {"LHD_TI_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+@contextlib.contextmanager
+def worker_environment():
+    """WORKER_ENV in os.environ while worker processes are spawned (they read it at their start), then as before."""
+    saved = {k: os.environ.get(k) for k in WORKER_ENV}
+    os.environ.update(WORKER_ENV)
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 class _SpacesOnlyWorld:
@@ -91,17 +107,9 @@ class ProcessVectorEnv(AsyncVectorEnv):
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         self.cfg = load_env_config(config, overrides)
         fns = [_EnvFactory(self.cfg, None if seed is None else seed + i, world_factory) for i in range(int(num_envs))]
-        saved = {k: os.environ.get(k) for k in WORKER_ENV}
-        os.environ.update(WORKER_ENV)  # inherited by the spawned workers at their start
-        try:
+        with worker_environment():
             super().__init__(fns, shared_memory=shared_memory, copy=True, context=context,
                              autoreset_mode=AutoresetMode.SAME_STEP)
-        finally:
-            for k, v in saved.items():
-                if v is None:
-                    os.environ.pop(k, None)
-                else:
-                    os.environ[k] = v
 
     def step(self, actions):
         a = np.asarray(actions, dtype=np.float64)

@@ -249,29 +249,21 @@ def run_alc_parallel(cfg, alc_cfg, piles, loadings: int, seed: int, position_mod
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from tqdm import tqdm
-    from .async_vector import WORKER_ENV
+    from .async_vector import worker_environment
     jobs = [(cfg, alc_cfg, shape, pi, loadings, seed, position_mode) for pi, shape in enumerate(piles, start=pile_offset)]
     done = {}
     bar = tqdm(total=len(jobs), desc="ALC piles", disable=not progress, file=sys.stderr)
-    saved = {k: os.environ.get(k) for k in WORKER_ENV}
-    os.environ.update(WORKER_ENV)  # read by the workers at their start: one Taichi and one BLAS thread each
-    try:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
-            futs = {ex.submit(_alc_pile, j): j[3] for j in jobs}
-            for fut in as_completed(futs):
-                recs = fut.result()
-                done[futs[fut]] = recs
-                if record_file is not None:
-                    record_file.write("".join(json.dumps(r) + "\n" for r in recs))
-                    record_file.flush()
-                bar.update(1)
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-        bar.close()
+    # the workers start with one Taichi and one BLAS thread each
+    with worker_environment(), ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
+        futs = {ex.submit(_alc_pile, j): j[3] for j in jobs}
+        for fut in as_completed(futs):
+            recs = fut.result()
+            done[futs[fut]] = recs
+            if record_file is not None:
+                record_file.write("".join(json.dumps(r) + "\n" for r in recs))
+                record_file.flush()
+            bar.update(1)
+    bar.close()
     return [r for pi in sorted(done) for r in done[pi]]
 
 

@@ -24,7 +24,6 @@ print("active", s.active_count(0))
 P = s.x.shape[1]
 xs = ti.Vector.field(3, ti.f32, shape=P); vs = ti.Vector.field(3, ti.f32, shape=P)
 Cs = ti.Matrix.field(3, 3, ti.f32, shape=P); sgs = ti.Matrix.field(3, 3, ti.f32, shape=P)
-gs = ti.Vector.field(4, ti.f32, shape=s.g4.shape[1:])
 
 @ti.func
 def gather(p):
@@ -57,22 +56,11 @@ def k_stress(dt: ti.f32):
 
 @ti.kernel
 def k_scatter(dt: ti.f32):
+    # the solver's own P2G scatter into its grid copy 0 (the probe steps no further, so the grid it leaves is moot)
     ti.loop_config(serialize=True)
     for k in range(s.n_act[0]):
-        p = s.alist[0, k]
-        xp = s.x[0, p]
-        base, fx, w = s._weights(xp)
-        pm = s.rho[0] * s.p_vol
-        stress = (-dt * s.p_vol * s.J[0, p] * 4.0 * s.inv_dx * s.inv_dx) * s.sig[0, p]
-        affine = stress + pm * s.C[0, p]
-        mv = pm * s.v[0, p]
-        for i, j, kk in ti.static(ti.ndrange(3, 3, 3)):
-            offs = ti.Vector([i, j, kk])
-            dpos = (offs.cast(ti.f32) - fx) * s.dx
-            wt = w[i][0] * w[j][1] * w[kk][2]
-            I = base + offs
-            mom = wt * (mv + affine @ dpos)
-            gs[0, I] = gs[0, I] + ti.Vector([mom[0], mom[1], mom[2], wt * pm])
+        s._scatter(0, 0, s.alist[0, k], dt, s.rho[0] * s.p_vol, 1 << 29)
+
 
 @ti.kernel
 def k_touch(dt: ti.f32):
@@ -83,7 +71,7 @@ def k_touch(dt: ti.f32):
 
 dt = 0.00375
 for name, k in (("touch (read x, v; write x)", k_touch), ("gather (27 nodes)", k_gather),
-                ("stress update", k_stress), ("scatter (27 nodes)", k_scatter)):
+                ("stress update", k_stress), ("scatter (27 nodes, the solver's)", k_scatter)):
     k(dt); ts = []
     for _ in range(60):
         t = time.perf_counter(); k(dt); ti.sync(); ts.append(time.perf_counter() - t)
