@@ -85,6 +85,9 @@ def eval_main(argv: list[str]) -> int:
     p.add_argument("--record-every", type=int, default=8, metavar="N", help="a recorded frame every N control steps")
     p.add_argument("--record-subsample", type=int, default=1, metavar="K",
                    help="keep every K-th particle in the recordings (and all in the bucket)")
+    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="environment overrides (dotted EnvConfig keys, e.g. preset=train density_range=[2700,2700]), "
+                        "merged into the config's env kwargs overrides")
     from hrl.distributed import RayUnavailable, add_ray_arguments, ray_options
     add_ray_arguments(p)
     a = p.parse_args(argv)
@@ -100,6 +103,9 @@ def eval_main(argv: list[str]) -> int:
     if a.no_progress:
         ov["progress"] = False
     try:
+        if a.set:
+            from hrl.config import parse_overrides
+            ov["env"] = {"kwargs": {"overrides": parse_overrides(a.set)}}
         src = a.config
         if src is None:
             try:

@@ -46,3 +46,23 @@ def test_options_and_eval_on_lhd_taichi_env(tmp_path, tiny):
         m = evaluate(load_eval_config(None, {"env": ENV, "ma": ma, "positions": pos, "loadings": 2,
                                              "out_dir": str(out), "progress": False}))
         assert m["n_all"] == 2 and (out / "metrics.md").is_file() and (out / "mass_scatter.png").is_file()
+
+
+def test_eval_set_overrides_the_env_config(tmp_path, capsys):
+    """`lhd eval CONFIG --set KEY=VALUE`: merged into the config's env overrides (the rest kept), recorded in the
+    evaluation's meta, and a key EnvConfig does not have is refused by name."""
+    import json
+
+    import yaml
+
+    from hrl.cli import eval_main
+    cfg = tmp_path / "ev.yaml"
+    cfg.write_text(yaml.safe_dump({"env": ENV, "ma": "alc", "positions": "random", "loadings": 2}))
+    out = tmp_path / "ev"
+    assert eval_main([str(cfg), "--set", "max_duration=1.0", "--out", str(out), "--no-progress"]) == 0
+    over = json.loads((out / "eval_meta.json").read_text())["env"]["kwargs"]["overrides"]
+    assert over == {"max_duration": 1.0, "pile": {"loadings_per_pile": 1000000}}
+    recs = [json.loads(line) for line in open(out / "loadings.jsonl")]
+    assert len(recs) == 2 and all(r["duration"] <= 1.0 + 1e-9 for r in recs)
+    rc = eval_main([str(cfg), "--set", "max_durration=1.0", "--out", str(tmp_path / "bad"), "--no-progress"])
+    assert rc == 2 and "max_durration" in capsys.readouterr().err
