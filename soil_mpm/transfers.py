@@ -1,0 +1,243 @@
+"""The substep's transfers (Taichi functions and kernels mixed into MPMSolver, soil_mpm/solver.py): P2G into the
+partitions' private grid copies, the grid pass over the visited columns (the terrain's static mass and stress force,
+gravity, the tool and drift conditions, the tool's reaction), and G2P (the stress update of soil_mpm/constitutive.py,
+advection, the error and merge tests), fused with the next substep's P2G where the active set cannot change."""
+import taichi as ti
+
+from .boundary import in_box
+from .constitutive import update_stress
+from .zone import ACTIVE, FAILED, FORCE_SCALE, MASS_SCALE, WANT_SLEEP
+
+
+class TransferMixin:
+    """P2G, the grid pass and G2P of MPMSolver (its fields; see solver.py)."""
+
+    @ti.func
+    def _node_pos(self, I):
+        return ti.Vector([self.ox, self.oy, self.oz]) + I.cast(ti.f32) * self.dx
+
+    @ti.func
+    def _weights(self, xp):
+        Xp = (xp - ti.Vector([self.ox, self.oy, self.oz])) * self.inv_dx
+        base = ti.cast(Xp - 0.5, ti.i32)
+        fx = Xp - base.cast(ti.f32)
+        w = [0.5 * (1.5 - fx) ** 2, 0.75 - (fx - 1.0) ** 2, 0.5 * (fx - 0.5) ** 2]
+        return base, fx, w
+
+    @ti.func
+    def _nonfinite3(self, v):
+        # bit test of the exponent: robust under fast-math (a float compare may be folded)
+        r = 0
+        for a in ti.static(range(3)):
+            if (ti.bit_cast(v[a], ti.i32) & 0x7F800000) == 0x7F800000:
+                r = 1
+        return r
+
+    # Taichi's CPU backend pays about 0.1 ms to dispatch each parallel loop on the project's
+    # machines (a trivial kernel launch costs 25 us): the substep has two parallel loops, the
+    # grid pass and a fused G2P + P2G for the next substep; small loops are serialised.
+    @ti.kernel
+    def k_p2g(self, dt: ti.f32, stamp: ti.i32):
+        """P2G of every active particle (partition c of env e's list into grid copy c)."""
+        ti.loop_config(block_dim=1, block_dim_adaptive=False)  # one task a partition
+        for e, c in ti.ndrange(self.E, self.K):
+            lo, hi, pm = self._partition(e, c)
+            for k in range(lo, hi):
+                p = self.alist[e, k]
+                if self.state[e, p] != FAILED:  # frozen until the list is compacted
+                    self._scatter(c, e, p, dt, pm, stamp)
+
+    @ti.func
+    def _partition(self, e, c):
+        """Partition c of env e's active list: [lo, hi) and the particle mass."""
+        n = self.n_act[e]
+        return c * n // self.K, (c + 1) * n // self.K, self.rho[e] * self.p_vol
+
+    @ti.kernel
+    def k_substep(self, dt: ti.f32, damping: ti.f32, check: ti.i32, zone_on: ti.i32, stamp: ti.i32,
+                  scatter_next: ti.template()):
+        """One substep (the grid holds this substep's P2G, columns stamped 2*stamp): grid update,
+        tool reaction, G2P; with scatter_next the P2G of the next substep (same dt) follows each
+        particle's G2P in the same loop."""
+        # 1. grid update of the visited columns; on check substeps also of a one-column ring
+        #    around them (its static-only nodes are tested for balance: terrain next to the
+        #    zone that lost support), or of every column after a terrain edit (full_check)
+        for e, i, j in self.chit:
+            visit = self.chit[e, i, j] == 2 * stamp
+            if check and not visit:
+                ring = self.full_check[e]
+                for a, b in ti.static(ti.ndrange((-1, 2), (-1, 2))):
+                    ia = ti.min(ti.max(i + a, 0), self.NX - 1)
+                    jb = ti.min(ti.max(j + b, 0), self.NY - 1)
+                    if self.chit[e, ia, jb] == 2 * stamp:
+                        ring = 1
+                if ring:
+                    visit = True
+                    self.chit[e, i, j] = 2 * stamp + 1
+            if visit:
+                self._grid_column(e, i, j, dt, damping, check)
+        # 2. the tool's reaction and the grid speed; advance the tool (serial: small)
+        ti.loop_config(serialize=True)
+        for e in range(self.E):
+            fs = ti.Vector([0.0, 0.0, 0.0], ti.f64)
+            ts = ti.Vector([0.0, 0.0, 0.0], ti.f64)
+            vm = self.vmax_step[e]
+            for i, j in ti.ndrange(self.NX, self.NY):
+                if self.chit[e, i, j] >= 2 * stamp:
+                    fs += self.col_f[e, i, j].cast(ti.f64)
+                    ts += self.col_t[e, i, j].cast(ti.f64)
+                    vm = ti.max(vm, self.col_v[e, i, j])
+            self.vmax_step[e] = vm
+            if self.tool_on[e]:
+                self.imp_f[e] += fs * dt
+                self.imp_t[e] += ts * dt
+                self._tool_advance(e, dt)
+        # 3. G2P (stress update, advection, errors, the merge test) [+ P2G of the next substep]
+        if ti.static(scatter_next):
+            ti.loop_config(block_dim=1, block_dim_adaptive=False)  # one task a partition
+            for e, c in ti.ndrange(self.E, self.K):
+                lo, hi, pm = self._partition(e, c)
+                for k in range(lo, hi):
+                    p = self.alist[e, k]
+                    if self.state[e, p] != FAILED:
+                        self._g2p(e, p, dt, zone_on)
+                        if self.state[e, p] != FAILED:
+                            self._scatter(c, e, p, dt, pm, stamp + 1)
+        else:
+            for e, k in ti.ndrange(self.E, self.nmax_act[None]):
+                if k < self.n_act[e]:
+                    p = self.alist[e, k]
+                    if self.state[e, p] != FAILED:
+                        self._g2p(e, p, dt, zone_on)
+
+    @ti.func
+    def _scatter(self, c, e, p, dt, pm, stamp):
+        xp = self.x[e, p]
+        base, fx, w = self._weights(xp)
+        stress = (-dt * self.p_vol * self.J[e, p] * 4.0 * self.inv_dx * self.inv_dx) * self.sig[e, p]
+        affine = stress + pm * self.C[e, p]
+        mv = pm * self.v[e, p]
+        for a, b in ti.static(ti.ndrange(3, 3)):
+            self.chit[e, base[0] + a, base[1] + b] = 2 * stamp
+        for i, j, k in ti.static(ti.ndrange(3, 3, 3)):
+            offs = ti.Vector([i, j, k])
+            dpos = (offs.cast(ti.f32) - fx) * self.dx
+            wt = w[i][0] * w[j][1] * w[k][2]
+            I = base + offs
+            mom = wt * (mv + affine @ dpos)
+            # plain load/add/store: only this partition's thread writes grid copy c
+            self.g4[c, e, I] = self.g4[c, e, I] + ti.Vector([mom[0], mom[1], mom[2], wt * pm])
+
+    @ti.func
+    def _grid_column(self, e, i, j, dt, damping, check):
+        """Grid update of column (i, j) of env e: momentum to velocity with the terrain's
+        static mass and stress force, gravity, tool and drift conditions; the column's tool
+        reaction and fastest node; the terrain-balance flags."""
+        fsum = ti.Vector([0.0, 0.0, 0.0])
+        tsum = ti.Vector([0.0, 0.0, 0.0])
+        vmax = 0.0
+        pm = self.rho[e] * self.p_vol
+        meps = 1e-4 * pm
+        tool = self.tool_on[e]
+        lo = self.t_lo[e] - self.tool_margin
+        hi = self.t_hi[e] + self.tool_margin
+        for k in range(self.NZ):
+            g4 = ti.Vector([0.0, 0.0, 0.0, 0.0])
+            for c in ti.static(range(self.K)):
+                g4 += self.g4[c, e, i, j, k]
+                self.g4[c, e, i, j, k] = ti.Vector([0.0, 0.0, 0.0, 0.0])
+            ma = g4[3]
+            v = ti.Vector([0.0, 0.0, 0.0])
+            wake = 0
+            if ma > 0.0 or check:
+                ms = ti.cast(self.sm[e, i, j, k], ti.f32) * (1.0 / MASS_SCALE)
+                m = ma + ms
+                if m > meps:
+                    sf = ti.cast(self.sf[e, i, j, k], ti.f32) * (1.0 / FORCE_SCALE)
+                    v = (ti.Vector([g4[0], g4[1], g4[2]]) + dt * sf) / m
+                    v[2] -= dt * self.gravity
+                    if damping > 0:
+                        v *= ti.max(0.0, 1.0 - damping * dt)
+                    xn = self._node_pos(ti.Vector([i, j, k]))
+                    # Nodes on or below the drift floor obey the floor alone: the tool does not
+                    # drive them (soil trapped between the bucket's floor plate and the drift
+                    # floor was squeezed and thrown out when the bucket lifted: docs, blow-ups).
+                    if tool and ma > 0.0 and xn[2] > 0.0 and in_box(xn, lo, hi):
+                        v, f, tq = self._tool_bc(e, v, m, xn, dt)
+                        fsum += f
+                        tsum += tq
+                    v = self._drift_bc(v, xn)
+                    vn = v.norm()
+                    if ma == 0.0:
+                        # static-only node (check substeps): its terrain wakes if it is out of
+                        # balance; it does not move itself
+                        if vn > self.a_wake * dt:
+                            wake = 1
+                        v = ti.Vector([0.0, 0.0, 0.0])
+                    else:
+                        vmax = ti.max(vmax, vn)
+                        if vn > self.v_wake:
+                            wake = 1
+            self.gv[e, i, j, k] = v
+            self.gwake[e, i, j, k] = ti.cast(wake, ti.i8)
+        self.col_f[e, i, j] = fsum
+        self.col_t[e, i, j] = tsum
+        self.col_v[e, i, j] = vmax
+
+    @ti.func
+    def _g2p(self, e, p, dt, zone_on):
+        xp = self.x[e, p]
+        base, fx, w = self._weights(xp)
+        nv = ti.Vector([0.0, 0.0, 0.0])
+        nC = ti.Matrix.zero(ti.f32, 3, 3)
+        for i, j, k in ti.static(ti.ndrange(3, 3, 3)):
+            offs = ti.Vector([i, j, k])
+            dpos = offs.cast(ti.f32) - fx
+            wt = w[i][0] * w[j][1] * w[k][2]
+            gvv = self.gv[e, base + offs]
+            nv += wt * gvv
+            nC += 4.0 * self.inv_dx * wt * gvv.outer_product(dpos)
+        coh = self.coh[e]
+        tool = self.tool_on[e]
+        if tool and self.has_edge[None]:
+            if self._edge_dist(e, xp) < self.edge_band:
+                coh *= self.pen_scale[e]
+        sg = update_stress(self.sig[e, p], nC, dt, self.lam[e], self.mu[e], self.model[e], self.sinphi[e],
+                           self.sinpsi[e], coh, self.tcut[e])
+        Jn = self.J[e, p] * (ti.Matrix.identity(ti.f32, 3) + dt * nC).determinant()
+        if Jn > self.j_loose:
+            # loose: dilated past material.loose_volume_ratio the rock has no contact network
+            # and carries no stress; J held (else J sigma grows without bound on separating
+            # grains and throws the nodes they touch: the start-of-loading blow-ups)
+            Jn = self.j_loose
+            sg = ti.Matrix.zero(ti.f32, 3, 3)
+        self.sig[e, p] = sg
+        self.J[e, p] = Jn
+        xn = xp + dt * nv
+        self.v[e, p] = nv
+        self.C[e, p] = nC
+        self.x[e, p] = xn
+        bad_nan = self._nonfinite3(xn) + self._nonfinite3(nv) + self._nonfinite3(sg @ ti.Vector([1.0, 1.0, 1.0]))
+        if bad_nan > 0:
+            self.state[e, p] = FAILED
+            self.changed[e] = 1
+            ti.atomic_add(self.err_nan[e], 1)
+            ti.atomic_min(self.err_first[e], p)
+        elif self._outside(xn):
+            self.state[e, p] = FAILED
+            self.changed[e] = 1
+            ti.atomic_add(self.err_esc[e], 1)
+            ti.atomic_min(self.err_first[e], p)
+        elif zone_on:
+            # merge test: at rest outside the zone for t_sleep
+            near = 0
+            if tool:
+                lo, hi = self._zone_box(e)
+                near = in_box(xn, lo, hi)
+            if (not near) and nv.norm() < self.v_sleep and nC.norm() * self.dx < self.v_sleep:
+                self.calm[e, p] += dt
+                if self.calm[e, p] >= self.t_sleep:
+                    self.state[e, p] = WANT_SLEEP
+            else:
+                self.calm[e, p] = 0.0
+                self.state[e, p] = ACTIVE
