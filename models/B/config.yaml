@@ -1,8 +1,8 @@
 kind: options
-seed: 21
+seed: 31
 device: cpu
 torch_threads: 1
-out_dir: runs/B_residual_noimage
+out_dir: runs/repro_B
 env:
   id: lhd/Mucking-v0
   kwargs:
@@ -14,11 +14,12 @@ env:
         energy_penalty: true
   max_episode_steps: null
 total_steps: 0
-total_loadings: 400
-max_cpu_hours: 1.5
+total_loadings: 3000
+max_cpu_hours: 3.0
 checkpoint_every: 5
+policy_snapshot_every: 25
 log_every: 200
-progress: true
+progress: false
 ma:
   preset: fast
   sac:
