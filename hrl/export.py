@@ -35,10 +35,17 @@ def read_scalars(tb_dir: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """All scalar series of a TensorBoard log directory: tag -> (steps, values), in step order."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
     out: dict[str, list] = {}
-    # one file per (resumed) process, in time order: a later file's first step of a tag orphans the earlier
-    # files' events at or after it (a killed run's steps after its last checkpoint, as TensorBoard's purge)
+    # One file per (resumed) process, in time order. A resumed process's writer starts its file with a session
+    # start at the checkpoint's step P (SummaryWriter(purge_step=P), hrl/trainer.py): the earlier files' events
+    # after P are a killed run's steps past its last checkpoint and are dropped; the event at P itself is the
+    # checkpointed loading and is kept (TensorBoard's own display drops it too: it purges steps >= P). Files
+    # without a session start (older logs): a later file's first step of a tag orphans the earlier events at or
+    # after it.
     files = sorted(Path(tb_dir).glob("events.out.tfevents.*"), key=lambda f: (int(f.name.split(".")[3]), f.name))
     for f in files:
+        purge = _session_start_step(f)
+        if purge is not None:
+            out = {tag: [sv for sv in ev if sv[0] <= purge] for tag, ev in out.items()}
         acc = EventAccumulator(str(f), size_guidance={"scalars": 0})
         acc.Reload()
         for tag in acc.Tags().get("scalars", []):
@@ -51,6 +58,17 @@ def read_scalars(tb_dir: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         ev.sort(key=lambda sv: sv[0])
         res[tag] = (np.array([s for s, _ in ev]), np.array([v for _, v in ev], dtype=float))
     return res
+
+
+def _session_start_step(path: Path) -> int | None:
+    """The step of the session start that a resumed SummaryWriter(purge_step=P) writes first, or None."""
+    from tensorboard.backend.event_processing import event_file_loader
+    for i, e in enumerate(event_file_loader.EventFileLoader(str(path)).Load()):
+        if e.HasField("session_log") and e.session_log.status == e.session_log.START:
+            return int(e.step)
+        if i > 8:  # it comes right after the file version
+            return None
+    return None
 
 
 def _rolling(v: np.ndarray, n: int) -> np.ndarray:

@@ -42,3 +42,29 @@ def test_export_ships_policy_curve_and_light_resume(tmp_path, tiny):
 def test_export_of_a_missing_run_names_it(tmp_path, capsys):
     assert main([str(tmp_path / "nope"), str(tmp_path / "m")]) == 2
     assert "checkpoints/last.pt" in capsys.readouterr().err
+
+
+def test_read_scalars_drops_a_killed_runs_steps_past_its_checkpoint(tmp_path):
+    """A run checkpointed at step 20 and killed at 30, then resumed from 20 (SummaryWriter(purge_step=20), as the
+    trainer does): the killed run's events after 20 are gone, its event at 20 (the checkpointed loading) stays,
+    for tags the resumed run logs again and for tags it does not."""
+    import time
+
+    from torch.utils.tensorboard import SummaryWriter
+
+    from hrl.export import read_scalars
+    w = SummaryWriter(str(tmp_path))
+    for step in (10, 20, 30):
+        w.add_scalar("loading/mass_t", step / 10, step)
+    w.add_scalar("ma/loss", 1.0, 15)
+    w.add_scalar("ma/loss", 2.0, 25)
+    w.close()
+    time.sleep(1.1)  # the files are ordered by the second in their names
+    w = SummaryWriter(str(tmp_path), purge_step=20)
+    for step in (35, 45):
+        w.add_scalar("loading/mass_t", step / 10, step)
+    w.close()
+    d = read_scalars(tmp_path)
+    assert d["loading/mass_t"][0].tolist() == [10, 20, 35, 45]
+    assert d["loading/mass_t"][1].tolist() == [1.0, 2.0, 3.5, 4.5]
+    assert d["ma/loss"][0].tolist() == [15]
