@@ -1,0 +1,38 @@
+# state hashes of (1) the threads test's small dig, (2) the bench's push on the train_fast pile; and the pile's own hash
+import hashlib, sys, time
+import numpy as np
+sys.path.insert(0, "/work/main"); sys.path.insert(0, "/work/main/tests/soil")
+from soil_mpm import runtime
+rt = runtime.init(threads=int(sys.argv[1]) if len(sys.argv) > 1 else 1)
+from conftest import small_drift, _block
+from test_zone import _settled_bed, _dig
+from soil_mpm.config import load_soil_config
+from soil_mpm.solver import MPMSolver
+from soil_mpm import piles
+from soil_mpm.tools import make_bucket
+from lhd_common.drift import load_drift
+def H(*arrs):
+    h = hashlib.sha256()
+    for a in arrs: h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()[:16]
+cfg = load_soil_config(overrides={"resolution": {"dx": 0.2, "ppc": [2, 2, 2]}, "domain": {"x_min": 0.4},
+                                  "pile": {"mass": 6000.0, "settle_time": 1.0, "rest_time": 0.3}})
+s = MPMSolver(n_envs=1, max_particles=8000, cfg=cfg, drift=small_drift())
+_settled_bed(s, _block)
+act, f = _dig(s, steps=24)
+d = s.export(0)
+print("smalldig", int(act.max()), H(act, f, d["x"], d["stress"], d["state"]))
+cfg = load_soil_config(preset="train_fast")
+s = MPMSolver(1, 20000, cfg, load_drift()); t = time.time(); piles.default_pile(s, 0, "convex"); print("pile s", round(time.time() - t, 1))
+d = s.export(0); print("pile", H(d["x"], d["stress"], d["state"]))
+s.set_tool_geometry(make_bucket())
+yc, xe = s.pile_edge(0); x0 = float(np.nanmin(xe)) - 0.4
+q = np.array([[0, 0, 0, 1.]]); v = np.array([[1.6, 0, 0]]); s.set_tool_state(np.array([[x0, 0, 0.08]]), q, v)
+s.step(1 / 128)
+F = []; t = time.perf_counter()
+for i in range(256):
+    p = s.tool_pose(0)[0][None]; s.set_tool_state(p, q, v); r = s.step(1 / 128); F.append(r.force[0])
+w = time.perf_counter() - t
+d = s.export(0)
+print("push", s.active_count(), H(np.array(F), d["x"], d["stress"], d["state"]), "wall", round(w, 3))
+np.save(sys.argv[2] if len(sys.argv) > 2 else "/tmp/F.npy", np.array(F))
