@@ -1,7 +1,11 @@
-# state hashes of (1) the threads test's small dig, (2) the bench's push on the train_fast pile; and the pile's own hash
+"""State hashes that tell whether a solver change keeps the bits: (1) tests/soil/test_threads.py's small dig,
+(2) the settled train_fast convex pile, (3) `lhd bench soil`'s push on it (256 steps of 1/128 s at 1.6 m/s).
+Usage: python docs/data/soil_probe/state_hash.py [threads] [forces.npy]  (saves the per-step forces)."""
 import hashlib, sys, time
+from pathlib import Path
 import numpy as np
-sys.path.insert(0, "/work/main"); sys.path.insert(0, "/work/main/tests/soil")
+ROOT = Path(__file__).resolve().parents[3]
+sys.path.insert(0, str(ROOT)); sys.path.insert(0, str(ROOT / "tests" / "soil"))
 from soil_mpm import runtime
 rt = runtime.init(threads=int(sys.argv[1]) if len(sys.argv) > 1 else 1)
 from conftest import small_drift, _block
@@ -35,4 +39,5 @@ for i in range(256):
 w = time.perf_counter() - t
 d = s.export(0)
 print("push", s.active_count(), H(np.array(F), d["x"], d["stress"], d["state"]), "wall", round(w, 3))
-np.save(sys.argv[2] if len(sys.argv) > 2 else "/tmp/F.npy", np.array(F))
+if len(sys.argv) > 2:
+    np.save(sys.argv[2], np.array(F))
