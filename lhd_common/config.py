@@ -68,10 +68,27 @@ def load_config(cls: Type[T], source: str | os.PathLike | Mapping[str, Any] | No
         raise
     except OmegaConfBaseException as e:  # unknown key, wrong type, missing value
         key = getattr(e, "full_key", None)
-        raise ConfigError(f"{cls.__name__} config ({where}): bad key '{key}': {e.msg if hasattr(e, 'msg') else e}") from None
+        msg = str(e.msg if hasattr(e, "msg") else e).strip().splitlines()[0]  # OmegaConf appends its context lines
+        valid = _valid_keys(cls, str(key or ""))
+        hint = f" (valid keys there: {', '.join(valid)})" if valid and "not in" in msg else ""
+        raise ConfigError(f"{cls.__name__} config ({where}): bad key '{key}': {msg}{hint}") from None
     except (TypeError, ValueError) as e:  # raised by __post_init__ validation
         raise ConfigError(f"{cls.__name__} config ({where}): {e}") from None
     return obj  # type: ignore[return-value]
+
+
+def _valid_keys(cls: type, full_key: str) -> list[str]:
+    """The field names of the dataclass that holds the last part of a dotted key (for an unknown key's
+    message); [] where the path does not lead through dataclasses."""
+    import typing
+    for name in [p for p in full_key.split(".") if p][:-1]:
+        try:
+            cls = typing.get_type_hints(cls).get(name)
+        except Exception:
+            return []
+        if not (isinstance(cls, type) and is_dataclass(cls)):
+            return []
+    return [f.name for f in fields(cls)] if is_dataclass(cls) else []
 
 
 def check_finite(obj: Any, prefix: str = "") -> None:

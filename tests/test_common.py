@@ -60,8 +60,12 @@ class _Outer:
 def test_nested_dataclass_and_overrides():
     cfg = load_config(_Outer, {"inner": {"a": 2.5}}, overrides={"names": ["p", "q"]})
     assert isinstance(cfg.inner, _Inner) and cfg.inner.a == 2.5 and cfg.names == ["p", "q"]
-    with pytest.raises(ConfigError, match="inner.b"):
+    with pytest.raises(ConfigError, match="inner.b") as e:
         load_config(_Outer, {"inner": {"b": 1.0}})
+    # one line, with the keys that are valid at that level
+    assert "\n" not in str(e.value) and str(e.value).endswith("(valid keys there: a)")
+    with pytest.raises(ConfigError, match=r"valid keys there: inner, names\)$"):
+        load_config(_Outer, {"innr": {"a": 1.0}})
 
 
 def test_command_line_overrides_parse_to_nested_typed_dict():
