@@ -168,6 +168,7 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
         self.gv = ti.Vector.field(3, ti.f32, shape=G3)
         self.gwake = ti.field(ti.i8, shape=G3)
         self.chit = ti.field(ti.i32, shape=(E, self.NX, self.NY))     # column visited this substep
+        self.cbox = ti.field(ti.i32, shape=(E, 4))  # the check substep's visited columns: i0, i1, j0, j1
         self.col_f = ti.Vector.field(3, ti.f32, shape=(E, self.NX, self.NY))
         self.col_t = ti.Vector.field(3, ti.f32, shape=(E, self.NX, self.NY))
         self.col_v = ti.field(ti.f32, shape=(E, self.NX, self.NY))
@@ -390,7 +391,7 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
         counter, time, grid-speed history): the same calls after reset() give the same results.
         (Environments share the CFL substep, so a run of one env is reproducible given the
         whole batch's inputs.)"""
-        for f in (self.g4, self.gv, self.gwake, self.chit, self.col_f, self.col_t, self.col_v, self.sm, self.sf,
+        for f in (self.g4, self.gv, self.gwake, self.chit, self.cbox, self.col_f, self.col_t, self.col_v, self.sm, self.sf,
                   self.imp_f, self.imp_t, self.vmax_step, self.n_part, self.n_act, self.nmax_act, self.nmax_part,
                   self.changed, self.full_check, self.err_nan, self.err_esc, self.state, self.calm, self.x, self.v, self.C, self.sig,
                   self.tool_on):

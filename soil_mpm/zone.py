@@ -89,8 +89,12 @@ class ZoneMixin:
                     wake = in_box(xp, lo, hi)
                 if wake == 0:
                     Ib = ti.cast((xp - ti.Vector([self.ox, self.oy, self.oz])) * self.inv_dx, ti.i32)
+                    near = 0
+                    if (Ib[0] + 1 >= self.cbox[e, 0] and Ib[0] <= self.cbox[e, 1] and Ib[1] + 1 >= self.cbox[e, 2]
+                            and Ib[1] <= self.cbox[e, 3]):
+                        near = 1
                     for a, b in ti.static(ti.ndrange(2, 2)):
-                        if self.chit[e, Ib[0] + a, Ib[1] + b] >= 2 * stamp:
+                        if near and self.chit[e, Ib[0] + a, Ib[1] + b] >= 2 * stamp:
                             for c in ti.static(range(2)):
                                 if self.gwake[e, Ib + ti.Vector([a, b, c])]:
                                     wake = 1
