@@ -222,6 +222,7 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
         self._tool_r = 0.0
         self._tool_host = np.zeros((E, TU_N), np.float32)
         self._tool_host[:, 6] = 1.0
+        self._vt: float | None = None      # cached tool speed for stable_dt (None: recompute)
         self._rb = np.zeros((E, RB_N), np.float64)
         self._rb[:, RB_R:RB_R + 9] = np.eye(3).reshape(-1)
         self._vmax = np.zeros(E)           # fastest grid node of the last step, per env
@@ -399,6 +400,7 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
         self.J.fill(1.0)
         self.err_first.fill(2 ** 30)
         self._tool_host[:, 13] = 0.0
+        self._vt = None
         self._substep_count = 0
         self._stamp = 0
         self._lead = 0.0
@@ -468,6 +470,7 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
         else:
             self.has_edge[None] = 0
         self._tool_r = max(float(np.linalg.norm(np.asarray(p.center)) + np.linalg.norm(p.half_extents)) for p in tool.parts)
+        self._vt = None
         # where the tool's reference point may be: its parts inside the grid's padded interior
         self._tool_bounds = (self.origin + (PAD - 1) * self.dx - self._tool_r,
                              self.origin + np.array([self.NX, self.NY, self.NZ]) * self.dx - (PAD - 1) * self.dx
@@ -515,6 +518,7 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
         else:
             h[envs, 0:13] = st
             h[envs, 13] = 1.0
+        self._vt = None
         self.k_tool_upload(h)
 
     @ti.kernel
@@ -536,6 +540,7 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
 
     def disable_tool(self, env: int | None = None) -> None:
         self._tool_host[self._envs(env), 13] = 0.0
+        self._vt = None
         self.k_tool_upload(self._tool_host)
 
     def tool_pose(self, env: int) -> tuple[np.ndarray, np.ndarray]:
@@ -544,15 +549,21 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
         return self._rb[env, RB_POS:RB_POS + 3].copy(), _quat_from_matrix(self._rb[env, RB_R:RB_R + 9].reshape(3, 3))
 
     # ================================================================= host API: stepping
+    def _tool_speed(self) -> float:
+        """The fastest enabled tool's |v| + |omega| r (m/s), cached until the tool state changes."""
+        if self._vt is None:
+            on = self._tool_host[:, 13] > 0
+            vt = 0.0
+            if on.any():
+                h = self._tool_host[on].astype(np.float64)
+                vt = float(np.max(np.linalg.norm(h[:, 7:10], axis=1) + np.linalg.norm(h[:, 10:13], axis=1) * self._tool_r))
+            self._vt = vt
+        return self._vt
+
     def stable_dt(self, extra_speed: float = 0.0) -> float:
         """CFL substep: cfl*dx/(c_p + |v|max(grid, last step) + tool speed + extra_speed),
         capped by resolution.max_dt (environments share it: the largest speeds decide)."""
-        on = self._tool_host[:, 13] > 0
-        vt = 0.0
-        if on.any():
-            h = self._tool_host[on].astype(np.float64)
-            vt = float(np.max(np.linalg.norm(h[:, 7:10], axis=1) + np.linalg.norm(h[:, 10:13], axis=1) * self._tool_r))
-        speed = float(self._cp.max()) + float(self._vmax.max()) + vt + extra_speed
+        speed = float(self._cp.max()) + float(self._vmax.max()) + self._tool_speed() + extra_speed
         return min(self.cfg.resolution.cfl * self.dx / speed, self.cfg.resolution.max_dt)
 
     def step(self, duration: float, damping: float = 0.0) -> StepResult:
@@ -580,23 +591,29 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
         else:
             n = max(1, int(math.ceil(duration / dt_c - 1e-9)))
             dt = duration / n
-        self.k_step_begin()
+        # the step's impulses and grid speed start at zero (reset by the last step's k_readback)
         zone_on = 1 if self.sleep_on else 0
-        for k in range(n):
-            self._substep_count += 1
-            self._stamp += 1  # never reset (but by reset(), which clears chit): stamps only grow
-            stamp = self._stamp
-            check = self._substep_count % self.check_every == 0
-            if k == 0:
-                self.k_p2g(dt, stamp)
-            # the next substep's P2G is fused into this one's G2P unless the active set may
-            # change (check substeps) or the step ends (the next dt is not known yet)
-            fuse = not (check or k == n - 1)
-            self.k_substep(dt, damping, 1 if check else 0, zone_on, stamp, fuse)
-            if check:
-                self.k_zone_update(zone_on, stamp)
-                if k < n - 1:
-                    self.k_p2g(dt, stamp + 1)
+        # locals: every attribute read of a ti.data_oriented instance goes through Taichi's Python
+        # __getattribute__ (about a microsecond each)
+        p2g, substep, zone_update = self.k_p2g, self.k_substep, self.k_zone_update
+        count, stamp, every = self._substep_count, self._stamp, self.check_every
+        try:
+            for k in range(n):
+                count += 1
+                stamp += 1  # never reset (but by reset(), which clears chit): stamps only grow
+                check = count % every == 0
+                if k == 0:
+                    p2g(dt, stamp)
+                # the next substep's P2G is fused into this one's G2P unless the active set may
+                # change (check substeps) or the step ends (the next dt is not known yet)
+                fuse = not (check or k == n - 1)
+                substep(dt, damping, 1 if check else 0, zone_on, stamp, fuse)
+                if check:
+                    zone_update(zone_on, stamp)
+                    if k < n - 1:
+                        p2g(dt, stamp + 1)
+        finally:
+            self._substep_count, self._stamp = count, stamp
         self.k_readback(self._rb)
         self.time += duration
         self._vmax = self._rb[:, RB_VMAX].copy()
@@ -605,14 +622,6 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
         f = self._rb[:, RB_F:RB_F + 3] / (n * dt)
         t = self._rb[:, RB_T:RB_T + 3] / (n * dt)
         return StepResult(force=f.copy(), torque=t.copy(), substeps=n, dt=dt)
-
-    @ti.kernel
-    def k_step_begin(self):
-        ti.loop_config(serialize=True)
-        for e in range(self.E):
-            self.imp_f[e] = ti.Vector([0.0, 0.0, 0.0], ti.f64)
-            self.imp_t[e] = ti.Vector([0.0, 0.0, 0.0], ti.f64)
-            self.vmax_step[e] = 0.0
 
     @ti.kernel
     def k_readback(self, rb: ti.types.ndarray()):
@@ -629,6 +638,10 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
             rb[e, RB_ESC] = self.err_esc[e]
             rb[e, RB_FIRST] = self.err_first[e]
             rb[e, RB_NACT] = self.n_act[e]
+            # zero the step's accumulators for the next step (one launch fewer a step)
+            self.imp_f[e] = ti.Vector([0.0, 0.0, 0.0], ti.f64)
+            self.imp_t[e] = ti.Vector([0.0, 0.0, 0.0], ti.f64)
+            self.vmax_step[e] = 0.0
 
     @property
     def clock_lead(self) -> float:
