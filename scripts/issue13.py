@@ -1,0 +1,215 @@
+#!/usr/bin/env python
+"""Issue 13's remaining work (the reproduction's table) as two lanes of resumable steps, one per core.
+
+Every step is an idempotent `lhd` command: a training run that has spent its budget exits at once, an
+evaluation directory that holds its loadings is resumed or left as it is. So a session starts (or
+restarts) everything with one command, and a cut session loses at most a few loadings of each job:
+
+    nohup .venv/bin/python scripts/issue13.py > runs/issue13.log 2>&1 &
+    .venv/bin/python scripts/issue13.py --plan       # the steps and which are done, nothing run
+
+Lane 1, the critical path: A2 (the MPA over B's MA), A (stage 3: both learning), the choice of A's
+snapshot, A's 953-loading protocol. Lane 2: C, the choices of B and C, their protocols, then the tuned
+ALC's and the untuned ALC's protocols.
+
+**The choice among snapshots** (the last checkpoint is not always the best: docs/results.md, B). For each of
+B, C and A the snapshots at about 56, 74, 87 and 100 % of its run (where B's were: loadings 325, 425, 500
+and 575 of 577) are evaluated on 40 validation loadings (seed 777, apart from the protocol's 12345; random
+targets, A with its own MPA), and the one with the highest mean loaded mass is taken, before any protocol
+loading of it is run. `runs/table/chosen.json` records the choice and every candidate's figures.
+Each step's output goes to runs/issue13/<step>.log.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+RUNS = ROOT / "runs"
+LOGS = RUNS / "issue13"
+CHOSEN = RUNS / "table" / "chosen.json"
+LHD = [sys.executable, "-m", "lhd_taichi.cli"]
+FRACTIONS = (0.56, 0.74, 0.87, 1.0)
+VALIDATION = ["--loadings", "40", "--seed", "777", "--no-progress"]
+ENV = {"LHD_TI_THREADS": "1", "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg",
+       "TI_OFFLINE_CACHE_FILE_PATH": str(ROOT / ".cache" / "taichi")}
+
+_children: set[subprocess.Popen] = set()
+_lock = threading.Lock()
+
+
+def log(msg: str) -> None:
+    with _lock:
+        print(time.strftime("%H:%M:%S"), msg, flush=True)
+
+
+def _others_running(key: str) -> list[int]:
+    """PIDs of other processes running an `lhd` command on `key` (a training config or an output directory)."""
+    pids = []
+    for d in Path("/proc").glob("[0-9]*"):
+        try:
+            cmd = (d / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        words = [w.decode(errors="replace") for w in cmd if w]
+        if int(d.name) != os.getpid() and any("lhd" in w for w in words[:3]) and key in words:
+            pids.append(int(d.name))
+    return pids
+
+
+def run(name: str, args: list[str]) -> None:
+    """Run one `lhd` step to its end (its output appended to runs/issue13/<name>.log); raise if it fails. A
+    step already running outside this script (the same training config or output directory) is waited for,
+    then run again here (it then finds its work done, or resumes it)."""
+    LOGS.mkdir(parents=True, exist_ok=True)
+    key = args[args.index("--out") + 1] if "--out" in args else args[1]
+    while pids := _others_running(key):
+        log(f"{name}: waiting for process {pids} on {key}")
+        time.sleep(60)
+    log(f"{name}: lhd {' '.join(args)}")
+    t = time.time()
+    with open(LOGS / f"{name}.log", "a") as f:
+        p = subprocess.Popen(LHD + args, cwd=ROOT, stdout=f, stderr=subprocess.STDOUT, env={**os.environ, **ENV})
+        with _lock:
+            _children.add(p)
+        rc = p.wait()
+        with _lock:
+            _children.discard(p)
+    if rc != 0:
+        raise RuntimeError(f"{name} failed (exit {rc}); see {LOGS / (name + '.log')}")
+    log(f"{name}: done in {time.time() - t:.0f} s")
+
+
+def train(cfg: str) -> tuple[str, list[str]]:
+    return f"train_{Path(cfg).stem}", ["train", cfg, "--resume", "--no-progress"]
+
+
+def snapshots(run_dir: str, fractions=FRACTIONS) -> list[int]:
+    """The snapshot loadings (multiples of the run's snapshot interval) nearest to the fractions of its run."""
+    have = sorted(int(m.group(1)) for p in (RUNS.parent / run_dir / "snapshots").glob("ma_policy_L*.pt")
+                  if (m := re.match(r"ma_policy_L(\d+)\.pt", p.name)))
+    if not have:
+        raise RuntimeError(f"{run_dir}: no snapshots")
+    return sorted({min(have, key=lambda n: abs(n - f * have[-1])) for f in fractions})
+
+
+def ma_spec(run_dir: str, n: int) -> list[str]:
+    return ["--ma", f"sac:{run_dir}/snapshots/ma_policy_L{n}.pt"]
+
+
+def positions(run_dir: str, n: int, mpa: bool) -> list[str]:
+    return ["--positions", f"mpa:{run_dir}/snapshots/mpa_policy_L{n}.pt" if mpa else "random"]
+
+
+def mean_mass(eval_dir: Path) -> tuple[float, float, int]:
+    recs = [json.loads(line) for line in (eval_dir / "loadings.jsonl").read_text().splitlines() if line.strip()]
+    m = np.array([r["mass"] for r in recs]) / 1e3
+    t = np.array([r["mass"] / max(r["duration"], 1e-9) for r in recs]) / 1e3
+    return float(m.mean()), float(t.mean()), len(recs)
+
+
+def choose(name: str, run_dir: str, mpa: bool = False) -> dict:
+    """Evaluate the candidate snapshots on the validation loadings and record the one of highest mean mass."""
+    chosen = json.loads(CHOSEN.read_text()) if CHOSEN.exists() else {}
+    if name in chosen:
+        return chosen[name]
+    cands = {}
+    for n in snapshots(run_dir):
+        out = f"runs/val40/{name}_L{n}"
+        run(f"val_{name}_L{n}", ["eval", "configs/eval.yaml", *ma_spec(run_dir, n), *positions(run_dir, n, mpa),
+                                 *VALIDATION, "--out", out])
+        mass, tps, k = mean_mass(ROOT / out)
+        cands[n] = {"mass_t": round(mass, 4), "t_per_s": round(tps, 4), "loadings": k, "dir": out}
+    best = max(cands, key=lambda n: cands[n]["mass_t"])
+    rec = {"loading": best, "ma": f"sac:{run_dir}/snapshots/ma_policy_L{best}.pt",
+           "positions": positions(run_dir, best, mpa)[1], "criterion": "highest mean mass, 40 validation loadings",
+           "candidates": cands}
+    chosen = json.loads(CHOSEN.read_text()) if CHOSEN.exists() else {}
+    chosen[name] = rec
+    CHOSEN.parent.mkdir(parents=True, exist_ok=True)
+    CHOSEN.write_text(json.dumps(chosen, indent=1))
+    log(f"chose {name}: loading {best} of {sorted(cands)} ({cands[best]['mass_t']:.2f} t on validation)")
+    return rec
+
+
+def protocol(name: str, ma: str, pos: str) -> tuple[str, list[str]]:
+    return f"protocol_{name}", ["eval", "configs/eval.yaml", "--ma", ma, "--positions", pos, "--no-progress",
+                                "--out", f"runs/table/{name}"]
+
+
+def lane1() -> None:
+    run(*train("configs/repro_A2.yaml"))
+    run(*train("configs/repro_A.yaml"))
+    a = choose("A", "runs/repro_A", mpa=True)
+    run(*protocol("A", a["ma"], a["positions"]))
+
+
+def lane2() -> None:
+    run(*train("configs/repro_C.yaml"))
+    for name, run_dir in (("B", "runs/repro_B"), ("C", "runs/repro_C")):
+        c = choose(name, run_dir)
+        run(*protocol(name, c["ma"], "random"))
+    run(*protocol("alc_tuned_random", "alc:configs/alc_tuned.yaml", "random"))
+    run(*protocol("alc_random", "alc:configs/alc.yaml", "random"))
+
+
+def plan() -> None:
+    """What each lane will do, and where each run stands (nothing is started)."""
+    for cfg in ("configs/repro_A2.yaml", "configs/repro_A.yaml", "configs/repro_C.yaml"):
+        s = RUNS.parent / "runs" / Path(cfg).stem / "summary.json"
+        st = json.loads(s.read_text()) if s.exists() else {}
+        print(f"{cfg}: {st.get('loadings', 0)} loadings, {st.get('cpu_hours', 0):.2f} CPU-h")
+    chosen = json.loads(CHOSEN.read_text()) if CHOSEN.exists() else {}
+    for name in ("A", "B", "C"):
+        print(f"choice {name}: {chosen[name]['loading'] if name in chosen else 'not yet'}")
+    for d in sorted((RUNS / "table").glob("*/loadings.jsonl")):
+        print(f"protocol {d.parent.name}: {sum(1 for _ in d.open())} of 953 loadings")
+
+
+def main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--plan", action="store_true", help="print where the runs stand and start nothing")
+    p.add_argument("--lanes", default="1,2", help="which lanes to run (default both: one per core)")
+    a = p.parse_args(argv)
+    if a.plan:
+        plan()
+        return 0
+
+    def stop(*_):
+        with _lock:
+            for c in _children:
+                c.terminate()
+        sys.exit(1)
+
+    signal.signal(signal.SIGTERM, stop)
+    errors = []
+
+    def guarded(fn):
+        try:
+            fn()
+        except Exception as e:  # one lane's failure does not stop the other
+            errors.append(f"{fn.__name__}: {e}")
+            log(f"{fn.__name__} stopped: {e}")
+
+    lanes = [threading.Thread(target=guarded, args=(fn,), name=fn.__name__)
+             for k, fn in (("1", lane1), ("2", lane2)) if k in a.lanes.split(",")]
+    for t in lanes:
+        t.start()
+    for t in lanes:
+        t.join()
+    log("all done" if not errors else "stopped: " + "; ".join(errors))
+    return 1 if errors else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

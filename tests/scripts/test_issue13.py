@@ -1,0 +1,56 @@
+"""scripts/issue13.py's choice among snapshots: which snapshots are validated, and that the one of highest
+mean validation mass is recorded (the `lhd eval` runs replaced by records written here)."""
+import importlib.util
+import json
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _module(tmp_path, monkeypatch):
+    spec = importlib.util.spec_from_file_location("issue13", ROOT / "scripts" / "issue13.py")
+    m = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(m)
+    monkeypatch.setattr(m, "RUNS", tmp_path / "runs")
+    monkeypatch.setattr(m, "ROOT", tmp_path)
+    monkeypatch.setattr(m, "CHOSEN", tmp_path / "runs" / "table" / "chosen.json")
+    return m
+
+
+def _snapshots(tmp_path, run_dir, loadings):
+    d = tmp_path / run_dir / "snapshots"
+    d.mkdir(parents=True)
+    for n in loadings:
+        (d / f"ma_policy_L{n}.pt").write_bytes(b"")
+        (d / f"mpa_policy_L{n}.pt").write_bytes(b"")
+
+
+def test_snapshots_at_the_fractions_of_the_run(tmp_path, monkeypatch):
+    m = _module(tmp_path, monkeypatch)
+    _snapshots(tmp_path, "runs/repro_B", range(25, 576, 25))
+    assert m.snapshots("runs/repro_B") == [325, 425, 500, 575]  # B's validated snapshots (577 loadings)
+
+
+def test_the_highest_validation_mass_is_chosen_and_recorded(tmp_path, monkeypatch):
+    m = _module(tmp_path, monkeypatch)
+    _snapshots(tmp_path, "runs/repro_A", range(25, 201, 25))
+    masses = {100: 7.0, 150: 8.5, 175: 8.1, 200: 7.9}
+    calls = []
+
+    def fake_run(name, args):
+        calls.append(args)
+        out = tmp_path / args[args.index("--out") + 1]
+        out.mkdir(parents=True)
+        n = int(name.rsplit("_L", 1)[1])
+        (out / "loadings.jsonl").write_text("".join(
+            json.dumps({"mass": 1e3 * (masses[n] + d), "duration": 10.0}) + "\n" for d in (-0.5, 0.5)))
+
+    monkeypatch.setattr(m, "run", fake_run)
+    rec = m.choose("A", "runs/repro_A", mpa=True)
+    assert rec["loading"] == 150 and rec["ma"].endswith("ma_policy_L150.pt")
+    assert rec["positions"] == "mpa:runs/repro_A/snapshots/mpa_policy_L150.pt"
+    assert sorted(rec["candidates"]) == [100, 150, 175, 200]
+    assert all("--seed" in a and a[a.index("--seed") + 1] == "777" for a in calls)  # apart from the protocol
+    assert json.loads(m.CHOSEN.read_text())["A"]["loading"] == 150
+    calls.clear()
+    assert m.choose("A", "runs/repro_A", mpa=True)["loading"] == 150 and not calls  # recorded: not run again
