@@ -121,4 +121,6 @@ def loading_record(info: dict, terminated: bool, truncated: bool) -> dict:
     rec["sim_error"] = bool(err)
     if err:
         rec["sim_error_message"] = str(err)[:400]
+    if info.get("failure_reason"):  # optional: why a controller's loading failed (lhd_taichi: left the soil grid)
+        rec["failure_reason"] = str(info["failure_reason"])[:400]
     return rec

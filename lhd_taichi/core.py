@@ -259,8 +259,10 @@ class LoadingCore:
         step_energy = float(sum(m.work.values()))
         self.energy += step_energy
         soil_error = getattr(self.world, "soil_error", [None] * (self.i + 1))[self.i]
-        terminated = bool(end_state) and soil_error is None
-        truncated = bool(not terminated and (self.step_count >= cfg.max_steps or soil_error is not None))
+        left_grid = getattr(self.world, "left_soil_grid", [None] * (self.i + 1))[self.i]
+        terminated = bool(end_state) and soil_error is None and left_grid is None
+        truncated = bool(not terminated and (self.step_count >= cfg.max_steps or soil_error is not None
+                                             or left_grid is not None))
         info: dict[str, Any] = dict(terms)
         info.update({"fill_fraction": l_t, "loaded_mass": m.loaded_mass, "wall_contact": bool(m.wall_contact),
                      "wheel_spin": bool(m.wheel_spin), "end_state": bool(end_state), "time": m.t,
@@ -269,6 +271,9 @@ class LoadingCore:
                      "work_engine": m.work["engine"]})
         if terminated or truncated:
             info.update(self.loading_summary(m, failure=truncated))
+            if left_grid is not None:
+                # a failure of the controller; the pile is intact (finished as usual below)
+                info["left_soil_grid"] = info["failure_reason"] = left_grid
             if soil_error is not None:
                 # the soil solver failed (NaN or escaped particles, frozen by the solver): the
                 # loading is a failure and the next reset builds a new pile

@@ -148,6 +148,9 @@ class CoupledWorld:
         self.prof = PhaseProfiler()  # per-phase timing, off by default (lhd bench env turns it on)
         self.last_substeps = 0
         self.soil_error: list[str | None] = [None] * self.n_envs  # set when the soil failed in an env
+        # set when an env's bucket left the soil grid (the loader drove far from the pile): its soil tool is off
+        # and the env ends the loading as a failure (the pile is kept)
+        self.left_soil_grid: list[str | None] = [None] * self.n_envs
         self.cleared_mass = np.zeros(self.n_envs)  # kg of spill cleared where a reset put the bucket
         # True from a pile (re)load until the next step: the bucket's contents then belong to the replaced pile,
         # so the next reset_vehicle must not dump "them" out of the new one (it cut a hole the old bucket's shape
@@ -320,6 +323,7 @@ class CoupledWorld:
                 self.cleared_mass[i] += float(mask.sum()) * self.soil.particle_mass(i)
                 self._remove_particles(i, mask)
         self.soil.disable_tool(i)
+        self.left_soil_grid[i] = None
         self._t[i] = 0.0
         self._soil_force[i] = 0.0
         self._invalidate()
@@ -362,7 +366,11 @@ class CoupledWorld:
                         pos[i], quat[i] = p, q
                         if active[i]:
                             lv[i], av[i] = veh.bucket_velocity()
-                    self.soil.set_tool_state(pos, quat, lv, av)
+                    fits = self.soil.tool_fits(pos)
+                    if fits.all():
+                        self.soil.set_tool_state(pos, quat, lv, av)
+                    else:
+                        self._tool_outside_grid(pos, quat, lv, av, fits)
                 try:
                     with prof("soil"):
                         res = self.soil.step(cfg.physics_dt)
@@ -393,6 +401,21 @@ class CoupledWorld:
                 ev = self.vehicles[i].pop_control_step()
             with prof("measurements"):
                 self._m[i] = self._measure(i, ev)
+
+    def _tool_outside_grid(self, pos, quat, lv, av, fits) -> None:
+        """The buckets of some envs lie outside the soil grid (a loader that drove far back from the pile: the grid
+        ends a few metres behind the pile's toe): their soil tool is switched off for this step (no soil reaches
+        them there: soil carried that far has left the particle domain and failed the loading already) and the env
+        ends its loading as a failure; the others are set as usual."""
+        lo, hi = self.soil.tool_bounds
+        for j in np.flatnonzero(~fits):
+            if self.left_soil_grid[j] is None:
+                self.left_soil_grid[j] = (f"the bucket left the soil grid at x = {pos[j, 0]:.2f} m "
+                                          f"(the grid holds the tool for x in [{lo[0]:.2f}, {hi[0]:.2f}] m)")
+        inside = np.clip(pos, lo, hi)  # any pose the solver accepts: the tool is switched off right after
+        self.soil.set_tool_state(np.where(fits[:, None], pos, inside), quat, lv, av)
+        for j in np.flatnonzero(~fits):
+            self.soil.disable_tool(int(j))
 
     #: m/s; a soil grid speed above this is a blow-up, not muck (its CFL substep count would stall the step)
     MAX_SOIL_SPEED = 30.0

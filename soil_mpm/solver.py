@@ -477,6 +477,22 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
                              + self._tool_r)
         self.tool_geometry = tool
 
+    @property
+    def tool_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) of the tool reference point that set_tool_state accepts (m, world frame)."""
+        if self.tool_geometry is None:
+            raise RuntimeError("tool_bounds: call set_tool_geometry first")
+        return self._tool_bounds[0].copy(), self._tool_bounds[1].copy()
+
+    def tool_fits(self, pos) -> np.ndarray:
+        """(k,) bool: whether tool reference points `pos` (k, 3) lie where `set_tool_state` accepts them (every
+        part of the tool inside the grid's padded interior). Requires set_tool_geometry."""
+        if self.tool_geometry is None:
+            raise RuntimeError("tool_fits: call set_tool_geometry first")
+        p = np.reshape(np.asarray(pos, np.float64), (-1, 3))
+        lo, hi = self._tool_bounds
+        return ~((p < lo) | (p > hi)).any(axis=1)
+
     def set_tool_state(self, pos, quat, lin_vel=None, ang_vel=None, env: int | None = None) -> None:
         """Tool pose (position m, quaternion xyzw) and world-frame linear (m/s) and angular
         (rad/s) velocity; arrays (E, ...) for all envs, or single values with env=i. Within a

@@ -281,6 +281,26 @@ def test_soil_blow_up_ends_loading_and_rebuilds_pile(env, world, monkeypatch):
     assert world.soil.particle_count(0) > 0 and info["loading_index"] == 0
 
 
+def test_a_bucket_outside_the_soil_grid_ends_the_loading_not_the_run(env, world):
+    """A policy that drives far back from the pile (10 m, seen in an evaluation) takes its bucket out of the soil
+    grid: the loading ends as a failure that says so, the pile is kept, the next loading starts as usual (until
+    18 Dec the solver's bounds check stopped the whole evaluation)."""
+    env.reset_pile(pile_shape="convex", seed=0)
+    env.reset(seed=0, options={"target_y": 0.0})
+    n0 = world.soil.particle_count(0)
+    lo, hi = world.soil.tool_bounds
+    offset = world.vehicles[0].bucket_pose()[0][0] - CFG.start_x  # bucket ahead of the loader's reference point
+    world.reset_vehicle(0, lo[0] - 1.0 - offset, 0.0, 0.0)
+    assert not world.soil.tool_fits(world.vehicles[0].bucket_pose()[0])[0]
+    _, _, te, tr, info = env.step(np.zeros(4))
+    assert tr and not te and info["failure"] and "left the soil grid" in info["left_soil_grid"]
+    assert "soil_error" not in info and world.soil.particle_count(0) == n0  # the pile is intact
+    _, info = env.reset(options={"target_y": 0.0})
+    assert info["loading_index"] == 1 and world.left_soil_grid[0] is None
+    _, _, te, tr, info = env.step(np.zeros(4))
+    assert not (te or tr)
+
+
 def test_batched_envs_share_one_world(world):
     """Two envs of one world stepped together with different actions evolve as each does alone
     (the same slot stepped by itself), end their loadings on the same step and autoreset."""
