@@ -207,9 +207,11 @@ class CoupledWorld:
         geostatic initial stress, damped settling, cached in .cache/piles by soil_mpm). With
         `pile.toe_x > 0` (the small test pile of configs/env_test.yaml) the pile is built here
         (`initial_pile_particles`, same shapes with the toe moved) and cached in .cache/piles.
-        Settling steps every environment's soil; the others are restored afterwards.
+        The other environments' soil is set aside while env i settles and restored afterwards.
         """
         others = {j: self.save_pile(j) for j in range(self.n_envs) if j != i and self.soil.particle_count(j) > 0}
+        for j in others:  # emptied while env i settles (they would share its substeps): the same pile in any batch
+            self.soil.set_particles(j, np.zeros((0, 3)))
         self.soil.disable_tool()
         if self.cfg.pile.toe_x <= 0:
             from soil_mpm.piles import default_pile
@@ -230,6 +232,7 @@ class CoupledWorld:
         pc = self._pile_cfg
         self.soil.set_material(i, density=self.soil_cfg.material.density, penetration_force_scaling=1.0)
         self.soil.set_particles(i, self.initial_pile_particles(shape))
+        self.soil.reset_history(i)  # the same settled pile whatever the solver ran before (tests/soil/test_pile_cache.py)
         t = 0.0
         while t < pc.settle_time - 1e-9:
             self.soil.step(0.1, damping=pc.settle_damping)

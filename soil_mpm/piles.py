@@ -113,6 +113,12 @@ def settle(solver, cfg: PileConfig | None = None, envs=None, verbose: bool = Fal
     t0 = time.time()
     solver.disable_tool()
     solver.wake_all()
+    # from a clean history (the grid-speed record that sets the substeps, the zone-check phase, the soil
+    # clock's lead), so that a pile settles the same whatever the solver ran before (environments that hold
+    # other soil keep theirs: they share the substep)
+    for e in range(solver.E):
+        if e in envs or solver.particle_count(e) == 0:
+            solver.reset_history(e)
     step = 0.05
     for phase, T, damp in (("damped", cfg.settle_time, cfg.settle_damping), ("rest", cfg.rest_time, 0.0)):
         n = int(round(T / step))

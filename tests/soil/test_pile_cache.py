@@ -162,3 +162,25 @@ def test_a_loaded_pile_runs_the_same_whatever_the_solver_did_before(fresh, tmp_p
     piles.default_pile(s, 0, "convex", seed=3, cache_dir=tmp_path)  # from the cache, after that dig
     f2, x2 = dig()
     assert np.array_equal(f1, f2) and np.array_equal(x1, x2)
+
+
+def test_a_pile_settles_the_same_whatever_the_solver_did_before(fresh, tmp_path):
+    """Settling starts from a clean history (grid-speed record, zone-check phase, soil clock lead): the same pile
+    settled in a solver that just dug another pile equals the one settled first thing. Until 18 Dec it did not
+    (the evaluation's concave pile, settled after a convex sequence in one process, differed by up to 1.1 mm and
+    6.6 kPa from the one settled in a fresh process), so the four initial piles of an evaluation depended on
+    which process had settled them first."""
+    from soil_mpm.tools import make_bucket
+    s = fresh
+    piles.default_pile(s, 0, "convex", seed=5, cache_dir=tmp_path / "a")  # settled first thing
+    piles.default_pile(s, 0, "concave", seed=5, cache_dir=tmp_path / "a")
+    s.set_tool_geometry(make_bucket(width=1.2, depth=0.8, height=0.6, thickness=0.05))
+    _, xe = s.pile_edge(0)
+    s.set_tool_state([float(np.nanmin(xe)) - 0.3, 0.0, 0.06], [0, 0, 0, 1], [1.6, 0, 0], env=0)
+    for _ in range(13):  # a dig into the concave pile: the solver's history moves on
+        s.step(1.0 / 64)
+    s.disable_tool(0)
+    piles.default_pile(s, 0, "convex", seed=5, cache_dir=tmp_path / "b")  # settled after the dig
+    a, b = (np.load(next((tmp_path / d).glob("convex_*.npz"))) for d in ("a", "b"))
+    for k in ("x", "stress", "J", "state"):
+        assert np.array_equal(a[k], b[k]), k
