@@ -121,6 +121,8 @@ class PpoLoading:
 
 
 class SacPosition:
+    reads_image = True  # choose_position looks at the pile image (the others do not: it is not rendered for them)
+
     def __init__(self, path: str, yrange, device: str = "cpu"):
         self.agent, self.yrange = load_sac_agent(path, "mpa", device), yrange
 
@@ -133,6 +135,8 @@ class SacPosition:
 
 
 class RandomPosition:
+    reads_image = False
+
     def __init__(self, yrange):
         self.yrange, self.rng = yrange, np.random.default_rng(0)
 
@@ -144,6 +148,8 @@ class RandomPosition:
 
 
 class FixedPosition:
+    reads_image = False
+
     def __init__(self, y: float, yrange):
         lo, hi = yrange
         if not lo <= y <= hi:
@@ -159,6 +165,7 @@ class FixedPosition:
 
 class EdgePosition:
     """The ALC's position rule (lhd_taichi.alc.ALC.choose_position, mode "edge"); needs the bound env."""
+    reads_image = False  # it reads the env's heightmap itself
 
     def __init__(self, alc, yrange):
         self.alc, self.yrange, self.env = alc, yrange, None

@@ -131,7 +131,9 @@ class EvalSession:
             k = i - item.first
             if hasattr(pos, "bind"):
                 pos.bind(env)
-            y = float(pos.choose_position(env.unwrapped.position_observation()))
+            # the pile image (the MPA camera's render) only for a controller that looks at it
+            image = env.unwrapped.position_observation() if getattr(pos, "reads_image", True) else None
+            y = float(pos.choose_position(image))
             obs, info = env.reset(seed=loading_seed(cfg, i), options={"target_y": y})
             if hasattr(ma, "bind"):
                 ma.bind(env)

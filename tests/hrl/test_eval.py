@@ -58,6 +58,28 @@ def test_eval_resumes_and_matches_an_uninterrupted_run(tmp_path):
     assert a == b  # the cut sequence is rerun from its fresh pile: same records as without the interruption
 
 
+def test_the_pile_image_is_rendered_only_for_a_position_controller_that_reads_it(tmp_path, monkeypatch):
+    import sys
+    from hrl import testing
+    calls = []  # renders asked for by the evaluation itself (the toy renders its own observation too)
+    real = testing.ToyLoadingEnv.position_observation
+
+    def counted(self):
+        if sys._getframe(1).f_code.co_filename.endswith("evaluate.py"):
+            calls.append(1)
+        return real(self)
+    monkeypatch.setattr(testing.ToyLoadingEnv, "position_observation", counted)
+    cfg = dict(env={"id": TOY}, ma=ALC, loadings=5, progress=False)
+    evaluate(load_eval_config(None, dict(cfg, positions="random", out_dir=str(tmp_path / "r"))))
+    assert not calls  # random targets: no render
+    evaluate(load_eval_config(None, dict(cfg, positions="fixed:0.5", out_dir=str(tmp_path / "f"))))
+    assert not calls and len(_recs(tmp_path / "r")) == len(_recs(tmp_path / "f")) == 5
+    from hrl.controllers import RandomPosition
+    monkeypatch.setattr(RandomPosition, "reads_image", True)  # as before 18 Dec: the image rendered for nothing
+    evaluate(load_eval_config(None, dict(cfg, positions="random", out_dir=str(tmp_path / "r2"))))
+    assert len(calls) == 5 and _recs(tmp_path / "r2") == _recs(tmp_path / "r")  # rendered, the same loadings
+
+
 def test_eval_refuses_a_different_evaluation_in_the_same_dir(tmp_path):
     out = tmp_path / "ev"
     evaluate(load_eval_config(None, dict(env={"id": TOY}, ma=ALC, positions="random", loadings=5,
