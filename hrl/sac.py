@@ -204,7 +204,14 @@ class SAC:
                 info["loss/bc"] = bc.item()
                 info["loss/bc_sampled"] = bc_sampled.item()
             else:
-                q_all = torch.cat([q(obs, a) for q in self.critics], dim=1)
+                # the critics' own weights get no gradient from the actor's loss (SpinningUp's freeze): the
+                # backward pass skips their weight-gradient products, about a tenth of an update's matmuls; the
+                # actor's gradient is the same
+                self.critics.requires_grad_(False)
+                try:
+                    q_all = torch.cat([q(obs, a) for q in self.critics], dim=1)
+                finally:
+                    self.critics.requires_grad_(True)
                 q_pi = q_all.mean(dim=1, keepdim=True) if s.actor_q == "mean" else q_all.min(dim=1, keepdim=True)[0]
                 actor_loss = (alpha * logp - q_pi).mean()
                 if s.bc_weight > 0 and float(has_label.sum()) > 0:  # TD3+BC's scale-free mix of SAC and BC
