@@ -123,4 +123,6 @@ def loading_record(info: dict, terminated: bool, truncated: bool) -> dict:
         rec["sim_error_message"] = str(err)[:400]
     if info.get("failure_reason"):  # optional: why a controller's loading failed (lhd_taichi: left the soil grid)
         rec["failure_reason"] = str(info["failure_reason"])[:400]
+    if "generation" in info:  # optional: how many sequences the pile has been dug by already (lhd_taichi's pool)
+        rec["pile_generation"] = int(info["generation"])
     return rec

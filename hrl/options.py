@@ -244,6 +244,7 @@ class OptionsTrainer(Run):
                   "loading/duration_s": rec["duration"], "loading/energy_MJ": rec["energy"] / 1e6,
                   "loading/position_error_m": rec["position_error"], "loading/failure": float(rec["failure"]),
                   "loading/ma_return": ret, "loading/mpa_reward": rec["mpa_reward"], "loading/target_y": y,
+                  "loading/pile_index": rec["pile_index"], "loading/pile_generation": rec.get("pile_generation", -1),
                   "curriculum/lesson": lesson_idx, "curriculum/loadings_per_pile": les.loadings_per_pile,
                   "curriculum/max_generation": les.max_generation,
                   "time/wall_h": self.elapsed()[0] / 3600, "time/cpu_h": self.elapsed()[1] / 3600}, c["steps"])
