@@ -16,16 +16,8 @@ sys.path.insert(0, sys.argv[1])
 sys.path.insert(0, sys.argv[2])
 from soil_mpm import runtime
 rt = runtime.init(threads=int(sys.argv[3]))
-from conftest import small_drift, _block
-from test_zone import _settled_bed, _dig
-from soil_mpm.config import load_soil_config
-from soil_mpm.solver import MPMSolver
-cfg = load_soil_config(overrides={"resolution": {"dx": 0.2, "ppc": [2, 2, 2]}, "domain": {"x_min": 0.4},
-                                  "pile": {"mass": 6000.0, "settle_time": 1.0, "rest_time": 0.3}})
-s = MPMSolver(n_envs=1, max_particles=8000, cfg=cfg, drift=small_drift())
-_settled_bed(s, _block)
-act, f = _dig(s, steps=24)
-d = s.export(0)
+from test_zone import small_dig_state
+act, f, d = small_dig_state(steps=24)
 h = hashlib.sha256()
 for a in (act, f, d["x"], d["stress"], d["state"]):
     h.update(np.ascontiguousarray(a).tobytes())

@@ -40,6 +40,21 @@ def _dig(s, steps=40, speed=1.2):
     return np.array(act), np.array(f)
 
 
+def small_dig_state(steps: int = 24) -> tuple:
+    """A fresh one-env solver (dx 0.2 m) with the settled bed, dug through the zone for `steps` steps: (active
+    counts, forces, the particles' export). The same run for tests/soil/test_threads.py (one and two threads)
+    and docs/data/soil_probe/state_hash.py (bit checks of solver changes)."""
+    from conftest import _block, small_drift
+    from soil_mpm.config import load_soil_config
+    from soil_mpm.solver import MPMSolver
+    cfg = load_soil_config(overrides={"resolution": {"dx": 0.2, "ppc": [2, 2, 2]}, "domain": {"x_min": 0.4},
+                                      "pile": {"mass": 6000.0, "settle_time": 1.0, "rest_time": 0.3}})
+    s = MPMSolver(n_envs=1, max_particles=8000, cfg=cfg, drift=small_drift())
+    _settled_bed(s, _block)
+    act, f = _dig(s, steps=steps)
+    return act, f, s.export(0)
+
+
 def test_mass_is_exact_through_activation_and_merging(fresh, block):
     """Over a dig that activates terrain and merges it back: the particle count never changes,
     the terrain's fixed-point grid equals (to the bit) the grid rebuilt from scratch from the

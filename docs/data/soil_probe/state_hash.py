@@ -8,8 +8,7 @@ ROOT = Path(__file__).resolve().parents[3]
 sys.path.insert(0, str(ROOT)); sys.path.insert(0, str(ROOT / "tests" / "soil"))
 from soil_mpm import runtime
 rt = runtime.init(threads=int(sys.argv[1]) if len(sys.argv) > 1 else 1)
-from conftest import small_drift, _block
-from test_zone import _settled_bed, _dig
+from test_zone import small_dig_state
 from soil_mpm.config import load_soil_config
 from soil_mpm.solver import MPMSolver
 from soil_mpm import piles
@@ -19,12 +18,7 @@ def H(*arrs):
     h = hashlib.sha256()
     for a in arrs: h.update(np.ascontiguousarray(a).tobytes())
     return h.hexdigest()[:16]
-cfg = load_soil_config(overrides={"resolution": {"dx": 0.2, "ppc": [2, 2, 2]}, "domain": {"x_min": 0.4},
-                                  "pile": {"mass": 6000.0, "settle_time": 1.0, "rest_time": 0.3}})
-s = MPMSolver(n_envs=1, max_particles=8000, cfg=cfg, drift=small_drift())
-_settled_bed(s, _block)
-act, f = _dig(s, steps=24)
-d = s.export(0)
+act, f, d = small_dig_state(steps=24)
 print("smalldig", int(act.max()), H(act, f, d["x"], d["stress"], d["state"]))
 cfg = load_soil_config(preset="train_fast")
 s = MPMSolver(1, 20000, cfg, load_drift()); t = time.time(); piles.default_pile(s, 0, "convex"); print("pile s", round(time.time() - t, 1))
