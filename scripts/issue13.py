@@ -73,9 +73,12 @@ def run(name: str, args: list[str]) -> None:
     then run again here (it then finds its work done, or resumes it)."""
     LOGS.mkdir(parents=True, exist_ok=True)
     key = args[args.index("--out") + 1] if "--out" in args else args[1]
+    waited = 0
     while pids := _others_running(key):
-        log(f"{name}: waiting for process {pids} on {key}")
+        if waited % 30 == 0:  # once, then every half hour
+            log(f"{name}: waiting for process {pids} on {key}")
         time.sleep(60)
+        waited += 1
     log(f"{name}: lhd {' '.join(args)}")
     t = time.time()
     with open(LOGS / f"{name}.log", "a") as f:
