@@ -222,10 +222,10 @@ class _EvalWorker:
         t0 = time.perf_counter()
         if self.session is None:
             self.session = EvalSession(self.cfg, self.recorder)
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.process_time()
         recs = list(self.session.run(item))
         return {"records": recs, "worker": where(), "build_s": round(t1 - t0, 3),
-                "wall_s": round(time.perf_counter() - t1, 3)}
+                "wall_s": round(time.perf_counter() - t1, 3), "cpu_s": round(time.process_time() - c1, 3)}
 
 
 def actor_class(cls, max_restarts: int = 3, max_task_retries: int = 3):
@@ -250,7 +250,8 @@ def run_eval_on_ray(cfg, ledger, recorder=None, address: str | None = None, work
 
     def on_result(item, res):
         ledger.commit(item, res["records"])
-        ledger.log(item, executor="ray", worker=res["worker"], wall_s=res["wall_s"], build_s=res["build_s"])
+        ledger.log(item, executor="ray", worker=res["worker"], wall_s=res["wall_s"], build_s=res["build_s"],
+                   cpu_s=res["cpu_s"])
         if bar is not None:
             bar.update(len(res["records"]))
     # a worker keeps its world across sequences: every sequence starts from reset_pile with the plan's seeds, and a

@@ -269,13 +269,13 @@ def _run_serial(cfg: EvalConfig, ledger: Ledger, recorder=None) -> None:
                    unit="loading", dynamic_ncols=True, leave=False)
     try:
         for item in ledger.todo():
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             for rec in session.run(item):
                 ledger.append(rec)
                 if bar is not None:
                     bar.update(1)
             ledger.log(item, executor="serial", worker=f"{socket.gethostname()}:{os.getpid()}",
-                       wall_s=round(time.perf_counter() - t0, 3))
+                       wall_s=round(time.perf_counter() - t0, 3), cpu_s=round(time.process_time() - c0, 3))
             ledger.drain()
     finally:
         if bar is not None:

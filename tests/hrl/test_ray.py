@@ -88,8 +88,11 @@ TOY = {"env": {"id": "hrl.testing:make_toy_env", "kwargs": {"step_delay_s": 0.02
 def toy_serial(tmp_path_factory):
     from hrl.config import load_eval_config
     from hrl.evaluate import run_protocol
-    recs = run_protocol(load_eval_config(None, {**TOY, "out_dir": str(tmp_path_factory.mktemp("toy"))}))
+    out = tmp_path_factory.mktemp("toy")
+    recs = run_protocol(load_eval_config(None, {**TOY, "out_dir": str(out)}))
     assert [r["index"] for r in recs] == list(range(6)) and len({r["energy"] for r in recs}) == 6
+    log = _log(out)
+    assert [x["sequence"] for x in log] == [0, 1, 2] and all(0 < x["cpu_s"] for x in log)  # each sequence's cost
     return recs
 
 
@@ -113,6 +116,7 @@ def test_eval_on_ray_gives_the_serial_records(local_ray, serial_records, tmp_pat
     log = _log(tmp_path)
     assert sorted(x["sequence"] for x in log) == [0, 1] and {x["executor"] for x in log} == {"ray"}
     assert len({x["worker"] for x in log}) == 2  # one sequence per worker, in parallel
+    assert all(0 < x["cpu_s"] for x in log)  # the sequence's CPU time in its worker: the protocol's cost
     assert not (tmp_path / "loadings.ahead.jsonl").exists()
 
 
