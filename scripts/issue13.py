@@ -9,8 +9,9 @@ restarts) everything with one command, and a cut session loses at most a few loa
     .venv/bin/python scripts/issue13.py --plan       # the steps and which are done, nothing run
 
 Lane 1, the critical path: A2 (the MPA over B's MA), A (stage 3: both learning), the choice of A's
-snapshot, A's 953-loading protocol. Lane 2: C, the choices of B and C, their protocols, then the tuned
-ALC's and the untuned ALC's protocols.
+snapshot, A's 953-loading protocol. Lane 2: C, the choices of B and C, their protocols. Then each lane takes
+the next of the steps that depend on nothing (the tuned ALC's and the untuned ALC's protocols), so neither
+core idles while the other has two protocols to go.
 
 **The choice among snapshots** (the last checkpoint is not always the best: docs/results.md, B). For each of
 B, C and A the snapshots at about 56, 74, 87 and 100 % of its run (where B's were: loadings 325, 425, 500
@@ -150,11 +151,27 @@ def protocol(name: str, ma: str, pos: str) -> tuple[str, list[str]]:
                                 "--out", f"runs/table/{name}"]
 
 
+#: steps that depend on nothing: whichever lane is free first takes the next (both cores busy to the end)
+SHARED = [("alc_tuned_random", "alc:configs/alc_tuned.yaml"), ("alc_random", "alc:configs/alc.yaml")]
+_shared_left = list(SHARED)
+
+
+def take_shared() -> None:
+    """Run the shared steps not yet taken by the other lane, one at a time."""
+    while True:
+        with _lock:
+            if not _shared_left:
+                return
+            name, ma = _shared_left.pop(0)
+        run(*protocol(name, ma, "random"))
+
+
 def lane1() -> None:
     run(*train("configs/repro_A2.yaml"))
     run(*train("configs/repro_A.yaml"))
     a = choose("A", "runs/repro_A", mpa=True)
     run(*protocol("A", a["ma"], a["positions"]))
+    take_shared()
 
 
 def lane2() -> None:
@@ -162,8 +179,7 @@ def lane2() -> None:
     for name, run_dir in (("B", "runs/repro_B"), ("C", "runs/repro_C")):
         c = choose(name, run_dir)
         run(*protocol(name, c["ma"], "random"))
-    run(*protocol("alc_tuned_random", "alc:configs/alc_tuned.yaml", "random"))
-    run(*protocol("alc_random", "alc:configs/alc.yaml", "random"))
+    take_shared()
 
 
 def plan() -> None:

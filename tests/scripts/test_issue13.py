@@ -54,3 +54,19 @@ def test_the_highest_validation_mass_is_chosen_and_recorded(tmp_path, monkeypatc
     assert json.loads(m.CHOSEN.read_text())["A"]["loading"] == 150
     calls.clear()
     assert m.choose("A", "runs/repro_A", mpa=True)["loading"] == 150 and not calls  # recorded: not run again
+
+
+def test_the_lanes_share_the_independent_protocols(tmp_path, monkeypatch):
+    """Lane 1 (A) has the shorter chain: when it ends first it takes both ALC protocols, none runs twice, and
+    lane 2 stops after its own chain."""
+    m = _module(tmp_path, monkeypatch)
+    ran = []
+    monkeypatch.setattr(m, "run", lambda name, args: ran.append(name))
+    monkeypatch.setattr(m, "choose", lambda name, run_dir, mpa=False: {"ma": f"sac:{run_dir}/x.pt",
+                                                                       "positions": "random"})
+    m.lane1()
+    assert ran == ["train_repro_A2", "train_repro_A", "protocol_A", "protocol_alc_tuned_random",
+                   "protocol_alc_random"]
+    ran.clear()
+    m.lane2()
+    assert ran == ["train_repro_C", "protocol_B", "protocol_C"]
