@@ -194,14 +194,125 @@ def plan() -> None:
     for d in sorted((RUNS / "table").glob("*/loadings.jsonl")):
         print(f"protocol {d.parent.name}: {sum(1 for _ in d.open())} of 953 loadings")
 
+# ---- the report -----------------------------------------------------------------------------------------------
+#: the table's rows: (name in the table, protocol directory under runs/table)
+TABLE = [("A", "A"), ("B", "B"), ("C", "C"), ("ALC", "alc_tuned_random"), ("ALC0", "alc_random")]
+#: the training runs: (label, run directory); A's stage 3 starts from A2's MPA and B's MA
+TRAINING = [("B", "runs/repro_B"), ("C", "runs/repro_C"), ("A2 (MPA over B)", "runs/repro_A2"),
+            ("A (stage 3)", "runs/repro_A")]
+
+
+def _eval_cost(d: Path) -> dict:
+    """Sequences, loadings and wall/CPU seconds of an evaluation directory (eval_log.jsonl; CPU seconds from 18
+    Dec on: earlier sequences count as unknown)."""
+    log = [json.loads(x) for x in (d / "eval_log.jsonl").read_text().splitlines() if x.strip()] \
+        if (d / "eval_log.jsonl").exists() else []
+    return {"sequences": len(log), "loadings": sum(x["loadings"] for x in log),
+            "wall_h": sum(x["wall_s"] for x in log) / 3600,
+            "cpu_h": sum(x["cpu_s"] for x in log if "cpu_s" in x) / 3600,
+            "sequences_without_cpu": sum("cpu_s" not in x for x in log)}
+
+
+def _curves(out: Path, window: int = 50) -> Path | None:
+    """Payload, energy per tonne and failures along each training run (rolling means), against loadings and
+    against CPU-hours."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    sys.path.insert(0, str(ROOT))
+    from hrl.export import _rolling, read_scalars
+    runs = [(lab, read_scalars(ROOT / d / "tb")) for lab, d in TRAINING if (ROOT / d / "tb").is_dir()]
+    runs = [(lab, s) for lab, s in runs if "loading/mass_t" in s]
+    if not runs:
+        return None
+    fig, ax = plt.subplots(2, 2, figsize=(11, 7))
+    for i, (lab, s) in enumerate(runs):
+        m, e = s["loading/mass_t"][1], s["loading/energy_MJ"][1]
+        cpu = s["time/cpu_h"][1] if len(s.get("time/cpu_h", ((), ()))[1]) == len(m) else None
+        k = np.arange(1, len(m) + 1)
+        ax[0, 0].plot(k, _rolling(m, window), color=f"C{i}", label=lab)
+        ax[0, 1].plot(k, _rolling(e, window) / np.maximum(_rolling(m, window), 1e-9), color=f"C{i}", label=lab)
+        ax[1, 0].plot(k, 100 * _rolling(s["loading/failure"][1], window), color=f"C{i}", label=lab)
+        if cpu is not None:
+            ax[1, 1].plot(cpu, _rolling(m, window), color=f"C{i}", label=lab)
+    for a, (xl, yl) in zip(ax.flat, (("training loading", "payload [t]"), ("training loading", "energy per tonne [MJ/t]"),
+                                     ("training loading", "failures [%]"), ("CPU-hours of the run", "payload [t]"))):
+        a.set_xlabel(xl); a.set_ylabel(yl); a.grid(alpha=0.3)
+    ax[0, 0].legend(fontsize=8)
+    fig.suptitle(f"Training runs (rolling means of {window} loadings; piles dug up to the curriculum's generation)")
+    fig.tight_layout()
+    path = out / "training_curves.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def report(out: Path) -> Path:
+    """docs/results_13 from what exists: the table of the finished protocols (lhd compare; unfinished ones are
+    named, not tabled), the training curves, and what everything cost. Run again when more has finished."""
+    out.mkdir(parents=True, exist_ok=True)
+    done, partial = [], []
+    for name, d in TABLE:
+        f = RUNS / "table" / d / "loadings.jsonl"
+        n = sum(1 for x in f.open() if x.strip()) if f.exists() else 0
+        (done if n >= 953 else partial).append((name, d, n))
+    if done:
+        args = ["compare", *[f"{n}=runs/table/{d}" for n, d, _ in done], "--out", str(out.relative_to(ROOT))]
+        if any(n == "ALC" for n, _, _ in done):
+            args += ["--baseline", "ALC"]
+        subprocess.run(LHD + args, cwd=ROOT, check=True, env={**os.environ, **ENV}, stdout=subprocess.DEVNULL)
+    curves = _curves(out)
+    chosen = json.loads(CHOSEN.read_text()) if CHOSEN.exists() else {}
+    md = ["# Issue 13: the reproduction's table, its training and its cost", "",
+          "Written by `scripts/issue13.py --report` from runs/ (the table itself: `table.md`, by `lhd compare`).", "",
+          "## Protocols", "", "| row | directory | loadings | wall h | CPU h |", "|---|---|---|---|---|"]
+    costs = {"protocols": {}, "validation": {}, "training": {}}
+    for name, d, n in done + partial:
+        c = _eval_cost(RUNS / "table" / d)
+        costs["protocols"][name] = {"dir": f"runs/table/{d}", "loadings": n, **c}
+        cpu = f"{c['cpu_h']:.2f}" + (f" (+{c['sequences_without_cpu']} sequences unmeasured)"
+                                     if c["sequences_without_cpu"] else "")
+        md.append(f"| {name} | runs/table/{d} | {n} of 953{'' if n >= 953 else ' (not tabled)'} | "
+                  f"{c['wall_h']:.2f} | {cpu} |")
+    md += ["", "## Snapshot choices (40 validation loadings each, seed 777; highest mean mass)", "",
+           "| controller | chosen | candidates: loading mass [t] (t/s) |", "|---|---|---|"]
+    for name, rec in chosen.items():
+        cands = "; ".join(f"L{k} {v['mass_t']:.2f} ({v['t_per_s']:.3f})" for k, v in rec["candidates"].items())
+        md.append(f"| {name} | L{rec['loading']} | {cands} |")
+        for k, v in rec["candidates"].items():
+            costs["validation"][f"{name}_L{k}"] = _eval_cost(ROOT / v["dir"])
+    md += ["", "## Training", "", "| run | loadings | CPU h (learner + Ray workers) | wall h | processes |",
+           "|---|---|---|---|---|"]
+    for lab, d in TRAINING:
+        f = ROOT / d / "summary.json"
+        if f.exists():
+            st = json.loads(f.read_text())
+            costs["training"][lab] = {k: st.get(k) for k in ("loadings", "cpu_hours", "wall_s", "sessions")}
+            md.append(f"| {lab} | {st.get('loadings', 0)} | {st.get('cpu_hours', 0):.2f} | "
+                      f"{st.get('wall_s', 0) / 3600:.2f} | {st.get('sessions', 0)} |")
+    val = sum(c["cpu_h"] for c in costs["validation"].values())
+    prot = sum(c["cpu_h"] for c in costs["protocols"].values())
+    md += ["", f"Evaluation cost so far: validation {val:.2f} CPU-h, protocols {prot:.2f} CPU-h (measured "
+           "sequences only).", ""]
+    if curves:
+        md += ["![training curves](training_curves.png)", ""]
+    (out / "costs.json").write_text(json.dumps(costs, indent=1) + "\n")
+    (out / "README.md").write_text("\n".join(md))
+    return out / "README.md"
+
 
 def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--plan", action="store_true", help="print where the runs stand and start nothing")
     p.add_argument("--lanes", default="1,2", help="which lanes to run (default both: one per core)")
+    p.add_argument("--report", nargs="?", const="docs/results_13", metavar="DIR",
+                   help="write the report from what exists (default docs/results_13) and start nothing")
     a = p.parse_args(argv)
     if a.plan:
         plan()
+        return 0
+    if a.report:
+        print(report(ROOT / a.report))
         return 0
 
     def stop(*_):
@@ -226,7 +337,10 @@ def main(argv: list[str]) -> int:
         t.start()
     for t in lanes:
         t.join()
-    log("all done" if not errors else "stopped: " + "; ".join(errors))
+    if not errors:
+        log(f"all done; report: {report(ROOT / 'docs' / 'results_13')}")
+    else:
+        log("stopped: " + "; ".join(errors))
     return 1 if errors else 0
 
 

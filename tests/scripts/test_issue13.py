@@ -70,3 +70,21 @@ def test_the_lanes_share_the_independent_protocols(tmp_path, monkeypatch):
     ran.clear()
     m.lane2()
     assert ran == ["train_repro_C", "protocol_B", "protocol_C"]
+
+
+def test_the_report_states_costs_and_tables_only_finished_protocols(tmp_path, monkeypatch):
+    m = _module(tmp_path, monkeypatch)
+    d = tmp_path / "runs" / "table" / "B"
+    d.mkdir(parents=True)
+    (d / "loadings.jsonl").write_text(json.dumps({"mass": 8e3, "duration": 14.0}) + "\n")
+    (d / "eval_log.jsonl").write_text(json.dumps({"sequence": 0, "loadings": 1, "wall_s": 7.2, "cpu_s": 3.6}) + "\n"
+                                      + json.dumps({"sequence": 1, "loadings": 0, "wall_s": 3.6}) + "\n")
+    (tmp_path / "runs" / "repro_C").mkdir(parents=True)
+    (tmp_path / "runs" / "repro_C" / "summary.json").write_text(json.dumps(
+        {"loadings": 400, "cpu_hours": 2.5, "wall_s": 7200.0, "sessions": 3}))
+    monkeypatch.setattr(m.subprocess, "run", lambda *a, **k: (_ for _ in ()).throw(AssertionError("compared")))
+    text = m.report(tmp_path / "out").read_text()
+    assert "| B | runs/table/B | 1 of 953 (not tabled) | 0.00 | 0.00 (+1 sequences unmeasured) |" in text
+    assert "| C | 400 | 2.50 | 2.00 | 3 |" in text
+    costs = json.loads((tmp_path / "out" / "costs.json").read_text())
+    assert costs["protocols"]["B"]["cpu_h"] == 3.6 / 3600 and costs["protocols"]["B"]["wall_h"] == 10.8 / 3600
