@@ -2,7 +2,9 @@
 
 Written to MODEL_DIR (e.g. models/B):
 
-    ma_policy.pt / mpa_policy.pt   the acting policies (what `lhd eval --ma sac:MODEL_DIR` and the demo load)
+    ma_policy.pt / mpa_policy.pt   the acting policies (what `lhd eval --ma sac:MODEL_DIR` and the demo load):
+                                   the run's last, or with `--snapshot N` its snapshots at loading N
+                                   (snapshots/*_policy_LN.pt, e.g. the one a validation chose)
     resume.pt                      the run's last checkpoint without its replay buffers (networks, targets,
                                    optimisers, alpha, normaliser, counters, RNG states): a later session on a
                                    fresh machine continues from it with `lhd train CONFIG --resume` after copying
@@ -18,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import shutil
 import sys
 from pathlib import Path
@@ -116,18 +119,28 @@ def plot_curve(scalars: dict, path: Path, title: str, window: int = 10) -> None:
 
 
 def export(run_dir: str | Path, model_dir: str | Path, title: str | None = None, sessions: int | None = None,
-           last: int = 20) -> dict:
+           last: int = 20, snapshot: int | None = None) -> dict:
     run, out = Path(run_dir), Path(model_dir)
     last_ckpt = run / "checkpoints" / "last.pt"
     if not last_ckpt.is_file():
         raise FileNotFoundError(f"{run} has no checkpoints/last.pt (not a training run, or not checkpointed yet)")
     state = ckpt.load(last_ckpt)
-    out.mkdir(parents=True, exist_ok=True)
     policies = sorted(run.glob("*_policy.pt"))
     if not policies:
         raise FileNotFoundError(f"{run} holds no *_policy.pt")
-    for p in policies:
-        shutil.copy2(p, out / p.name)
+    # the acting policies: the run's last ones, or its snapshots at loading `snapshot` (every policy the run has)
+    acting = {p.name: p for p in policies}
+    if snapshot is not None:
+        acting = {p.name: run / "snapshots" / p.name.replace(".pt", f"_L{snapshot}.pt") for p in policies}
+        missing = [str(p) for p in acting.values() if not p.is_file()]
+        if missing:
+            have = sorted({int(m.group(1)) for f in (run / "snapshots").glob("*_policy_L*.pt")
+                           if (m := re.search(r"_L(\d+)\.pt$", f.name))})
+            raise FileNotFoundError(f"{run}: no snapshot at loading {snapshot} ({', '.join(missing)} missing); "
+                                    f"snapshots at {have or 'none'}")
+    out.mkdir(parents=True, exist_ok=True)
+    for name, p in acting.items():
+        shutil.copy2(p, out / name)
     light = dict(state)
     light["agents"] = {k: {kk: vv for kk, vv in a.items() if kk not in ("buffer", "prior")}
                        for k, a in state["agents"].items()}
@@ -145,6 +158,7 @@ def export(run_dir: str | Path, model_dir: str | Path, title: str | None = None,
             "pretrain_updates": int(c.get("pretrain_updates", 0)),
             "prior_loadings": int(state["config"].get("prior_loadings", 0) or 0),
             "wall_hours": c["wall_s"] / 3600.0, "cpu_hours": (c["cpu_s"] + c.get("ray_worker_cpu_s", 0.0)) / 3600.0,
+            "policy_loading": int(snapshot if snapshot is not None else c["loadings"]),  # the acting policies' loading
             "sessions": int(sessions if sessions is not None else 1),   # working sessions (given by --sessions)
             "processes": int(c.get("sessions", 1)),  # train() calls: the first start and every --resume
             "note": "wall/CPU hours cover this run only (an init_ma/init_mpa run's predecessors are in their own "
@@ -165,9 +179,11 @@ def main(argv: list[str]) -> int:
     p.add_argument("--title")
     p.add_argument("--sessions", type=int, help="working sessions the run took (default 1; the run itself counts "
                    "its processes: the first start and every --resume)")
+    p.add_argument("--snapshot", type=int, metavar="N", help="ship the policies of the run's snapshot at loading N "
+                   "(snapshots/*_policy_LN.pt) as the acting ones; resume.pt stays the last checkpoint")
     a = p.parse_args(argv)
     try:
-        info = export(a.run_dir, a.model_dir, a.title, a.sessions)
+        info = export(a.run_dir, a.model_dir, a.title, a.sessions, snapshot=a.snapshot)
     except (FileNotFoundError, ValueError) as e:
         print(f"lhd export: {e}", file=sys.stderr)
         return 2

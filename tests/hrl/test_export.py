@@ -68,3 +68,14 @@ def test_read_scalars_drops_a_killed_runs_steps_past_its_checkpoint(tmp_path):
     assert d["loading/mass_t"][0].tolist() == [10, 20, 35, 45]
     assert d["loading/mass_t"][1].tolist() == [1.0, 2.0, 3.5, 4.5]
     assert d["ma/loss"][0].tolist() == [15]
+
+
+def test_export_of_a_snapshot_ships_that_snapshots_policies(tmp_path, tiny):
+    run = tmp_path / "run"
+    OptionsTrainer(load_train_config(tiny(run, total_loadings=4, checkpoint_every=2, policy_snapshot_every=2))).train()
+    info = export(run, tmp_path / "model", snapshot=2)
+    assert info["policy_loading"] == 2 and info["loadings"] == 4  # the policies of loading 2, the counters of 4
+    assert (tmp_path / "model" / "ma_policy.pt").read_bytes() == (run / "snapshots" / "ma_policy_L2.pt").read_bytes()
+    assert (tmp_path / "model" / "ma_policy.pt").read_bytes() != (run / "ma_policy.pt").read_bytes()
+    assert main([str(run), str(tmp_path / "m3"), "--snapshot", "3"]) == 2  # no snapshot there: named, nothing written
+    assert not (tmp_path / "m3").exists()
