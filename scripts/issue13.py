@@ -194,6 +194,59 @@ def plan() -> None:
     for d in sorted((RUNS / "table").glob("*/loadings.jsonl")):
         print(f"protocol {d.parent.name}: {sum(1 for _ in d.open())} of 953 loadings")
 
+# ---- what must survive a fresh machine ------------------------------------------------------------------------
+#: the evaluations' records are small text and the table's raw data: committed under docs/data/table13 at every
+#: stop (`--save`), and copied back into runs/ by the next start if runs/ lost them (a fresh machine)
+SAVED = ROOT / "docs" / "data" / "table13"
+RECORD_FILES = ("eval_meta.json", "loadings.jsonl", "eval_log.jsonl")
+
+
+def _eval_dirs() -> list[tuple[Path, Path]]:
+    """(runs directory, saved directory) of every protocol and validation evaluation, here or saved."""
+    pairs = {}
+    for group in ("table", "val40"):
+        for d in sorted((RUNS / group).glob("*/eval_meta.json")) + sorted((SAVED / group).glob("*/eval_meta.json")):
+            pairs[d.parent.name, group] = (RUNS / group / d.parent.name, SAVED / group / d.parent.name)
+    return list(pairs.values())
+
+
+def save() -> list[Path]:
+    """Copy every evaluation's records from runs/ to docs/data/table13 (to commit)."""
+    import shutil
+    done = []
+    for src, dst in _eval_dirs():
+        if (src / "eval_meta.json").exists():
+            dst.mkdir(parents=True, exist_ok=True)
+            for f in RECORD_FILES:
+                if (src / f).exists():
+                    shutil.copy2(src / f, dst / f)
+            done.append(dst)
+    if CHOSEN.exists():
+        SAVED.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(CHOSEN, SAVED / CHOSEN.name)
+        done.append(SAVED / CHOSEN.name)
+    return done
+
+
+def restore() -> list[Path]:
+    """Copy saved records back where runs/ has no such evaluation (`lhd eval` then resumes from them)."""
+    import shutil
+    done = []
+    for dst, src in _eval_dirs():
+        if not (dst / "eval_meta.json").exists() and (src / "eval_meta.json").exists():
+            dst.mkdir(parents=True, exist_ok=True)
+            for f in RECORD_FILES:
+                if (src / f).exists():
+                    shutil.copy2(src / f, dst / f)
+            done.append(dst)
+            log(f"restored {dst.relative_to(ROOT)} from {src.relative_to(ROOT)}")
+    if not CHOSEN.exists() and (SAVED / CHOSEN.name).exists():
+        CHOSEN.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(SAVED / CHOSEN.name, CHOSEN)
+        done.append(CHOSEN)
+    return done
+
+
 # ---- the report -----------------------------------------------------------------------------------------------
 #: the table's rows: (name in the table, protocol directory under runs/table)
 TABLE = [("A", "A"), ("B", "B"), ("C", "C"), ("ALC", "alc_tuned_random"), ("ALC0", "alc_random")]
@@ -307,6 +360,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--lanes", default="1,2", help="which lanes to run (default both: one per core)")
     p.add_argument("--report", nargs="?", const="docs/results_13", metavar="DIR",
                    help="write the report from what exists (default docs/results_13) and start nothing")
+    p.add_argument("--save", action="store_true", help="copy the evaluations' records to docs/data/table13 (to commit "
+                   "at a stop; a start on a fresh machine copies them back) and start nothing")
     a = p.parse_args(argv)
     if a.plan:
         plan()
@@ -314,6 +369,11 @@ def main(argv: list[str]) -> int:
     if a.report:
         print(report(ROOT / a.report))
         return 0
+    if a.save:
+        for d in save():
+            print(d.relative_to(ROOT))
+        return 0
+    restore()
 
     def stop(*_):
         with _lock:

@@ -14,6 +14,7 @@ def _module(tmp_path, monkeypatch):
     monkeypatch.setattr(m, "RUNS", tmp_path / "runs")
     monkeypatch.setattr(m, "ROOT", tmp_path)
     monkeypatch.setattr(m, "CHOSEN", tmp_path / "runs" / "table" / "chosen.json")
+    monkeypatch.setattr(m, "SAVED", tmp_path / "saved")
     return m
 
 
@@ -88,3 +89,25 @@ def test_the_report_states_costs_and_tables_only_finished_protocols(tmp_path, mo
     assert "| C | 400 | 2.50 | 2.00 | 3 |" in text
     costs = json.loads((tmp_path / "out" / "costs.json").read_text())
     assert costs["protocols"]["B"]["cpu_h"] == 3.6 / 3600 and costs["protocols"]["B"]["wall_h"] == 10.8 / 3600
+
+
+def test_saved_records_come_back_on_a_fresh_machine_and_nothing_is_overwritten(tmp_path, monkeypatch):
+    m = _module(tmp_path, monkeypatch)
+    for group, name, n in (("table", "B", 3), ("val40", "C_L100", 2)):
+        d = tmp_path / "runs" / group / name
+        d.mkdir(parents=True)
+        (d / "eval_meta.json").write_text("{}")
+        (d / "loadings.jsonl").write_text("{}\n" * n)
+    m.CHOSEN.write_text(json.dumps({"B": {"loading": 425}}))
+    assert len(m.save()) == 3
+    assert (tmp_path / "saved" / "table" / "B" / "loadings.jsonl").read_text() == "{}\n" * 3
+    # a fresh machine: runs/ is gone
+    import shutil
+    shutil.rmtree(tmp_path / "runs")
+    assert len(m.restore()) == 3
+    assert (tmp_path / "runs" / "val40" / "C_L100" / "loadings.jsonl").read_text() == "{}\n" * 2
+    assert json.loads(m.CHOSEN.read_text())["B"]["loading"] == 425
+    # runs/ ahead of the saved copy (it went on after the stop): kept as it is
+    (tmp_path / "runs" / "table" / "B" / "loadings.jsonl").write_text("{}\n" * 5)
+    assert m.restore() == []
+    assert (tmp_path / "runs" / "table" / "B" / "loadings.jsonl").read_text() == "{}\n" * 5
