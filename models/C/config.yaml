@@ -1,8 +1,8 @@
 kind: options
-seed: 12
+seed: 31
 device: cpu
 torch_threads: 1
-out_dir: runs/C
+out_dir: runs/repro_C
 env:
   id: lhd/Mucking-v0
   kwargs:
@@ -14,8 +14,10 @@ env:
         energy_penalty: false
   max_episode_steps: null
 total_steps: 0
-total_loadings: 2000
+total_loadings: 3000
+max_cpu_hours: 3.0
 checkpoint_every: 5
+policy_snapshot_every: 25
 log_every: 200
 progress: false
 ma:
@@ -35,13 +37,17 @@ ma:
     updates_per_step: 1
     policy_frequency: 1
     target_frequency: 1
-    critic_dropout: 0.01
+    critic_dropout: 0.0
     critic_layernorm: true
     grad_clip: null
     reward_scale: 1.0
     prior_fraction: 0.5
     prior_buffer_size: 20000
-    bc_weight: 0.4
+    bc_weight: 0.1
+    sigma_min: 0.15
+    n_critics: 2
+    critic_subset: 0
+    actor_q: min
   net:
     conv_channels:
     - 16
@@ -61,6 +67,7 @@ ma:
     - 256
     activation: relu
     normalize_vector: true
+    zero_init_mean: true
 mpa:
   preset: null
   sac:
@@ -85,6 +92,10 @@ mpa:
     prior_fraction: 0.0
     prior_buffer_size: 100000
     bc_weight: 0.0
+    sigma_min: null
+    n_critics: 2
+    critic_subset: 0
+    actor_q: min
   net:
     conv_channels:
     - 16
@@ -109,6 +120,7 @@ mpa:
     - 256
     activation: relu
     normalize_vector: false
+    zero_init_mean: false
 high_level: random
 train_ma: true
 train_mpa: false
@@ -131,19 +143,31 @@ curriculum:
   loadings_per_pile: 20
   max_generation: 2
 density: null
-prior_controller: alc:configs/alc.yaml
-prior_loadings: 20
+prior_controller: null
+prior_loadings: 10
 pretrain_updates: 2000
-dagger_rounds: 4
-pretrain_final_updates: 1500
+dagger_rounds: 0
+pretrain_final_updates: 0
 alpha_after_pretrain: 0.005
-actor_warmup_updates: 1500
-dagger_loadings: 6
+actor_warmup_updates: 1000
+dagger_loadings: 0
 dagger_beta: 0.5
-dagger_beta_decay: 0.7071
-dagger_max_steps: 320
+dagger_beta_decay: 1.0
+dagger_max_steps: 0
 mpa_prior_controller: null
 mpa_prior_loadings: 0
 mpa_pretrain_updates: 0
+teacher: alc:configs/alc_tuned.yaml
+residual_beta: 0.5
+ma_obs_extras:
+- alc_action
+- alc_phase
+- alc_dig_time
+- alc_force
+- alc_ground_speed
+ma_obs_exclude:
+- depth
+actor_lr_after_pretrain: 3.0e-05
+freeze_normalizer_after_pretrain: true
 ppo: {}
 ppo_iterations: 0
