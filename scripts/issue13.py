@@ -192,7 +192,11 @@ def plan() -> None:
     for name in ("A", "B", "C"):
         print(f"choice {name}: {chosen[name]['loading'] if name in chosen else 'not yet'}")
     for d in sorted((RUNS / "table").glob("*/loadings.jsonl")):
-        print(f"protocol {d.parent.name}: {sum(1 for _ in d.open())} of 953 loadings")
+        n = sum(1 for _ in d.open())
+        c = _eval_cost(d.parent)
+        rate = c["wall_h"] * 3600 / c["loadings"] if c["loadings"] else float("nan")
+        print(f"protocol {d.parent.name}: {n} of 953 loadings, {rate:.1f} s a loading so far "
+              f"(about {max(953 - n, 0) * rate / 3600:.1f} h to go on its core)")
 
 # ---- what must survive a fresh machine ------------------------------------------------------------------------
 #: the evaluations' records are small text and the table's raw data: committed under docs/data/table13 at every
