@@ -26,6 +26,7 @@ import argparse
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -198,6 +199,7 @@ def plan() -> None:
         print(f"protocol {d.parent.name}: {n} of 953 loadings, {rate:.1f} s a loading so far "
               f"(about {max(953 - n, 0) * rate / 3600:.1f} h to go on its core)")
 
+
 # ---- what must survive a fresh machine ------------------------------------------------------------------------
 #: the evaluations' records are small text and the table's raw data: committed under docs/data/table13 at every
 #: stop (`--save`), and copied back into runs/ by the next start if runs/ lost them (a fresh machine)
@@ -214,16 +216,19 @@ def _eval_dirs() -> list[tuple[Path, Path]]:
     return list(pairs.values())
 
 
+def _copy_records(src: Path, dst: Path) -> None:
+    dst.mkdir(parents=True, exist_ok=True)
+    for f in RECORD_FILES:
+        if (src / f).exists():
+            shutil.copy2(src / f, dst / f)
+
+
 def save() -> list[Path]:
     """Copy every evaluation's records from runs/ to docs/data/table13 (to commit)."""
-    import shutil
     done = []
     for src, dst in _eval_dirs():
         if (src / "eval_meta.json").exists():
-            dst.mkdir(parents=True, exist_ok=True)
-            for f in RECORD_FILES:
-                if (src / f).exists():
-                    shutil.copy2(src / f, dst / f)
+            _copy_records(src, dst)
             done.append(dst)
     if CHOSEN.exists():
         SAVED.mkdir(parents=True, exist_ok=True)
@@ -234,14 +239,10 @@ def save() -> list[Path]:
 
 def restore() -> list[Path]:
     """Copy saved records back where runs/ has no such evaluation (`lhd eval` then resumes from them)."""
-    import shutil
     done = []
     for dst, src in _eval_dirs():
         if not (dst / "eval_meta.json").exists() and (src / "eval_meta.json").exists():
-            dst.mkdir(parents=True, exist_ok=True)
-            for f in RECORD_FILES:
-                if (src / f).exists():
-                    shutil.copy2(src / f, dst / f)
+            _copy_records(src, dst)
             done.append(dst)
             log(f"restored {dst.relative_to(ROOT)} from {src.relative_to(ROOT)}")
     if not CHOSEN.exists() and (SAVED / CHOSEN.name).exists():
