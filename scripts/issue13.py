@@ -305,6 +305,29 @@ def _curves(out: Path, window: int = 50) -> Path | None:
     return path
 
 
+def _settle_fix_check() -> list[str]:
+    """The tuned ALC's loadings run before the settle fix (docs/soil_mpm.md, Piles) against the same loadings of
+    its protocol after it, paired by loading index: what the fix changed in the figures."""
+    old_f, new_f = SAVED / "alc_tuned_random_before_settle_fix.jsonl", RUNS / "table" / "alc_tuned_random" / "loadings.jsonl"
+    if not (old_f.exists() and new_f.exists()):
+        return []
+    def by_index(f):
+        return {r["index"]: r for r in map(json.loads, filter(str.strip, f.read_text().splitlines()))}
+    old, new = by_index(old_f), by_index(new_f)
+    common = sorted(set(old) & set(new))
+    if len(common) < 2:
+        return []
+    lines = ["## The settle fix, checked on the tuned ALC (the same loadings before and after it, paired)", "",
+             "| figure | before | after | after − before (SE) |", "|---|---|---|---|"]
+    for key, scale, label in (("mass", 1e-3, "mass [t]"), ("energy", 1e-6, "energy [MJ]"), ("duration", 1.0, "duration [s]")):
+        a = np.array([old[i][key] for i in common]) * scale
+        b = np.array([new[i][key] for i in common]) * scale
+        d = b - a
+        lines.append(f"| {label} | {a.mean():.3f} | {b.mean():.3f} | {d.mean():+.3f} ({d.std(ddof=1) / np.sqrt(d.size):.3f}) |")
+    same = sum(old[i]["mass"] == new[i]["mass"] for i in common)
+    return lines + ["", f"{len(common)} loadings in common; {same} of them loaded the same mass to the bit.", ""]
+
+
 def report(out: Path) -> Path:
     """docs/results_13 from what exists: the table of the finished protocols (lhd compare; unfinished ones are
     named, not tabled), the training curves, and what everything cost. Run again when more has finished."""
@@ -352,6 +375,7 @@ def report(out: Path) -> Path:
     prot = sum(c["cpu_h"] for c in costs["protocols"].values())
     md += ["", f"Evaluation cost so far: validation {val:.2f} CPU-h, protocols {prot:.2f} CPU-h (measured "
            "sequences only).", ""]
+    md += _settle_fix_check()
     if curves:
         md += ["![training curves](training_curves.png)", ""]
     (out / "costs.json").write_text(json.dumps(costs, indent=1) + "\n")

@@ -111,3 +111,17 @@ def test_saved_records_come_back_on_a_fresh_machine_and_nothing_is_overwritten(t
     (tmp_path / "runs" / "table" / "B" / "loadings.jsonl").write_text("{}\n" * 5)
     assert m.restore() == []
     assert (tmp_path / "runs" / "table" / "B" / "loadings.jsonl").read_text() == "{}\n" * 5
+
+
+def test_the_report_pairs_the_tuned_alc_before_and_after_the_settle_fix(tmp_path, monkeypatch):
+    m = _module(tmp_path, monkeypatch)
+    rec = lambda i, mass: json.dumps({"index": i, "mass": mass, "energy": 2e6, "duration": 15.0}) + "\n"
+    (tmp_path / "saved").mkdir()
+    (tmp_path / "saved" / "alc_tuned_random_before_settle_fix.jsonl").write_text(rec(0, 7000.0) + rec(1, 8000.0)
+                                                                               + rec(2, 9000.0))
+    d = tmp_path / "runs" / "table" / "alc_tuned_random"
+    d.mkdir(parents=True)
+    (d / "loadings.jsonl").write_text(rec(0, 7000.0) + rec(1, 8500.0))  # the protocol is at loading 2 of 953
+    lines = m._settle_fix_check()
+    assert "| mass [t] | 7.500 | 7.750 | +0.250 (0.250) |" in lines
+    assert "2 loadings in common; 1 of them loaded the same mass to the bit." in lines
