@@ -261,8 +261,8 @@ TRAINING = [("B", "runs/repro_B"), ("C", "runs/repro_C"), ("A2 (MPA over B)", "r
 
 
 def _eval_cost(d: Path) -> dict:
-    """Sequences, loadings and wall/CPU seconds of an evaluation directory (eval_log.jsonl; CPU seconds from 18
-    Dec on: earlier sequences count as unknown)."""
+    """Sequences, loadings and wall/CPU seconds of an evaluation directory (eval_log.jsonl; sequences logged before
+    CPU seconds were recorded, 18 Dec, count as unknown)."""
     log = [json.loads(x) for x in (d / "eval_log.jsonl").read_text().splitlines() if x.strip()] \
         if (d / "eval_log.jsonl").exists() else []
     return {"sequences": len(log), "loadings": sum(x["loadings"] for x in log),
@@ -371,10 +371,13 @@ def report(out: Path) -> Path:
             costs["training"][lab] = {k: st.get(k) for k in ("loadings", "cpu_hours", "wall_s", "sessions")}
             md.append(f"| {lab} | {st.get('loadings', 0)} | {st.get('cpu_hours', 0):.2f} | "
                       f"{st.get('wall_s', 0) / 3600:.2f} | {st.get('sessions', 0)} |")
-    val = sum(c["cpu_h"] for c in costs["validation"].values())
-    prot = sum(c["cpu_h"] for c in costs["protocols"].values())
-    md += ["", f"Evaluation cost so far: validation {val:.2f} CPU-h, protocols {prot:.2f} CPU-h (measured "
-           "sequences only).", ""]
+    def total(group):
+        cs = costs[group].values()
+        return (sum(c["wall_h"] for c in cs), sum(c["cpu_h"] for c in cs), sum(c["sequences_without_cpu"] for c in cs))
+    (vw, vc, vn), (pw, pc, pn) = total("validation"), total("protocols")
+    md += ["", f"Evaluation cost so far: validation {vw:.2f} h of wall time, {vc:.2f} CPU-h measured ({vn} sequences "
+           f"logged before CPU time was recorded); protocols {pw:.2f} h of wall time, {pc:.2f} CPU-h measured ({pn} "
+           "sequences without). Each evaluation runs on one core.", ""]
     md += _settle_fix_check()
     if curves:
         md += ["![training curves](training_curves.png)", ""]
