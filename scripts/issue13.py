@@ -116,8 +116,18 @@ def positions(run_dir: str, n: int, mpa: bool) -> list[str]:
     return ["--positions", f"mpa:{run_dir}/snapshots/mpa_policy_L{n}.pt" if mpa else "random"]
 
 
+def _jsonl(path: Path) -> list[dict]:
+    """The records of a JSON-lines file (none if it is absent)."""
+    return [json.loads(x) for x in path.read_text().splitlines() if x.strip()] if path.exists() else []
+
+
+def _chosen() -> dict:
+    """The snapshot choices made so far (runs/table/chosen.json)."""
+    return json.loads(CHOSEN.read_text()) if CHOSEN.exists() else {}
+
+
 def mean_mass(eval_dir: Path) -> tuple[float, float, int]:
-    recs = [json.loads(line) for line in (eval_dir / "loadings.jsonl").read_text().splitlines() if line.strip()]
+    recs = _jsonl(eval_dir / "loadings.jsonl")
     m = np.array([r["mass"] for r in recs]) / 1e3
     t = np.array([r["mass"] / max(r["duration"], 1e-9) for r in recs]) / 1e3
     return float(m.mean()), float(t.mean()), len(recs)
@@ -125,7 +135,7 @@ def mean_mass(eval_dir: Path) -> tuple[float, float, int]:
 
 def choose(name: str, run_dir: str, mpa: bool = False) -> dict:
     """Evaluate the candidate snapshots on the validation loadings and record the one of highest mean mass."""
-    chosen = json.loads(CHOSEN.read_text()) if CHOSEN.exists() else {}
+    chosen = _chosen()
     if name in chosen:
         return chosen[name]
     cands = {}
@@ -139,7 +149,7 @@ def choose(name: str, run_dir: str, mpa: bool = False) -> dict:
     rec = {"loading": best, "ma": f"sac:{run_dir}/snapshots/ma_policy_L{best}.pt",
            "positions": positions(run_dir, best, mpa)[1], "criterion": "highest mean mass, 40 validation loadings",
            "candidates": cands}
-    chosen = json.loads(CHOSEN.read_text()) if CHOSEN.exists() else {}
+    chosen = _chosen()
     chosen[name] = rec
     CHOSEN.parent.mkdir(parents=True, exist_ok=True)
     CHOSEN.write_text(json.dumps(chosen, indent=1))
@@ -189,7 +199,7 @@ def plan() -> None:
         s = RUNS.parent / "runs" / Path(cfg).stem / "summary.json"
         st = json.loads(s.read_text()) if s.exists() else {}
         print(f"{cfg}: {st.get('loadings', 0)} loadings, {st.get('cpu_hours', 0):.2f} CPU-h")
-    chosen = json.loads(CHOSEN.read_text()) if CHOSEN.exists() else {}
+    chosen = _chosen()
     for name in ("A", "B", "C"):
         print(f"choice {name}: {chosen[name]['loading'] if name in chosen else 'not yet'}")
     for d in sorted((RUNS / "table").glob("*/loadings.jsonl")):
@@ -263,8 +273,7 @@ TRAINING = [("B", "runs/repro_B"), ("C", "runs/repro_C"), ("A2 (MPA over B)", "r
 def _eval_cost(d: Path) -> dict:
     """Sequences, loadings and wall/CPU seconds of an evaluation directory (eval_log.jsonl; sequences logged before
     CPU seconds were recorded, 18 Dec, count as unknown)."""
-    log = [json.loads(x) for x in (d / "eval_log.jsonl").read_text().splitlines() if x.strip()] \
-        if (d / "eval_log.jsonl").exists() else []
+    log = _jsonl(d / "eval_log.jsonl")
     return {"sequences": len(log), "loadings": sum(x["loadings"] for x in log),
             "wall_h": sum(x["wall_s"] for x in log) / 3600,
             "cpu_h": sum(x["cpu_s"] for x in log if "cpu_s" in x) / 3600,
@@ -311,9 +320,7 @@ def _settle_fix_check() -> list[str]:
     old_f, new_f = SAVED / "alc_tuned_random_before_settle_fix.jsonl", RUNS / "table" / "alc_tuned_random" / "loadings.jsonl"
     if not (old_f.exists() and new_f.exists()):
         return []
-    def by_index(f):
-        return {r["index"]: r for r in map(json.loads, filter(str.strip, f.read_text().splitlines()))}
-    old, new = by_index(old_f), by_index(new_f)
+    old, new = ({r["index"]: r for r in _jsonl(f)} for f in (old_f, new_f))
     common = sorted(set(old) & set(new))
     if len(common) < 2:
         return []
@@ -343,7 +350,7 @@ def report(out: Path) -> Path:
             args += ["--baseline", "ALC"]
         subprocess.run(LHD + args, cwd=ROOT, check=True, env={**os.environ, **ENV}, stdout=subprocess.DEVNULL)
     curves = _curves(out)
-    chosen = json.loads(CHOSEN.read_text()) if CHOSEN.exists() else {}
+    chosen = _chosen()
     md = ["# Issue 13: the reproduction's table, its training and its cost", "",
           "Written by `scripts/issue13.py --report` from runs/ (the table itself: `table.md`, by `lhd compare`).", "",
           "## Protocols", "", "| row | directory | loadings | wall h | CPU h |", "|---|---|---|---|---|"]
