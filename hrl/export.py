@@ -15,6 +15,12 @@ Written to MODEL_DIR (e.g. models/B):
                                    sessions, and the last loadings' means
     curve.png                      the training curve from the run's TensorBoard log (per loading: payload,
                                    energy, failure, MA return; and the behaviour-cloning loss of pre-training)
+    snapshots/, tb/                with `with_log` (a run saved mid-way, to resume elsewhere): the policies along
+                                   the run (only every `snapshot_stride`-th loading's) and the TensorBoard log
+
+`unpack(MODEL_DIR, RUN_DIR)` is the inverse: it rebuilds a run directory from a model directory (a fresh machine
+that lost runs/), so that `lhd train CONFIG --resume` continues it (replay buffers empty), `lhd export` ships it
+again, and its snapshots and policies are where the run's config and later steps expect them.
 """
 from __future__ import annotations
 
@@ -119,7 +125,7 @@ def plot_curve(scalars: dict, path: Path, title: str, window: int = 10) -> None:
 
 
 def export(run_dir: str | Path, model_dir: str | Path, title: str | None = None, sessions: int | None = None,
-           last: int = 20, snapshot: int | None = None) -> dict:
+           last: int = 20, snapshot: int | None = None, with_log: bool = False, snapshot_stride: int = 1) -> dict:
     run, out = Path(run_dir), Path(model_dir)
     last_ckpt = run / "checkpoints" / "last.pt"
     if not last_ckpt.is_file():
@@ -169,7 +175,49 @@ def export(run_dir: str | Path, model_dir: str | Path, title: str | None = None,
     (out / "info.json").write_text(json.dumps(info, indent=2) + "\n")
     if scalars:
         plot_curve(scalars, out / "curve.png", title or out.name)
+    if with_log:
+        for f in sorted((run / "snapshots").glob("*_policy_L*.pt")):
+            m = re.search(r"_L(\d+)\.pt$", f.name)
+            if m and int(m.group(1)) % snapshot_stride == 0:
+                (out / "snapshots").mkdir(exist_ok=True)
+                shutil.copy2(f, out / "snapshots" / f.name)
+        if (run / "tb").is_dir():
+            shutil.rmtree(out / "tb", ignore_errors=True)
+            shutil.copytree(run / "tb", out / "tb")
     return info
+
+
+#: what a checkpoint's agent state holds beyond its policy file (hrl.sac.SAC.state_dict vs policy_state)
+_TRAINING_ONLY = ("critics", "critic_targets", "actor_opt", "critic_opt", "log_alpha", "alpha_opt", "n_updates",
+                  "rng", "normalizer_frozen", "buffer", "prior")
+
+
+def unpack(model_dir: str | Path, run_dir: str | Path) -> dict:
+    """Rebuild RUN_DIR from a model directory written by `export`: checkpoints/last.pt (resume.pt: no replay
+    buffers), the last policies (<agent>_policy.pt, from the checkpoint, whichever policy the model acts with),
+    snapshots/, tb/ and config.yaml where the model has them, and summary.json. An existing run is never
+    overwritten. Returns the summary."""
+    model, run = Path(model_dir), Path(run_dir)
+    if not (model / "resume.pt").is_file():
+        raise FileNotFoundError(f"{model} has no resume.pt (not written by `lhd export`)")
+    if (run / "checkpoints" / "last.pt").exists():
+        raise FileExistsError(f"{run} already holds a checkpoint; not overwritten")
+    state = ckpt.load(model / "resume.pt")
+    (run / "checkpoints").mkdir(parents=True, exist_ok=True)
+    shutil.copy2(model / "resume.pt", run / "checkpoints" / "last.pt")
+    for name, a in state["agents"].items():
+        pol = {"kind": "sac_policy", "agent": name, **{k: v for k, v in a.items() if k not in _TRAINING_ONLY}}
+        ckpt.atomic_save(pol, run / f"{name}_policy.pt")
+    for sub in ("snapshots", "tb"):
+        if (model / sub).is_dir():
+            shutil.copytree(model / sub, run / sub, dirs_exist_ok=True)
+    if (model / "config.yaml").is_file():
+        shutil.copy2(model / "config.yaml", run / "config.yaml")
+    c = state["counters"]
+    summary = {**c, "cpu_hours": (c["cpu_s"] + c.get("ray_worker_cpu_s", 0.0)) / 3600.0,
+               "recent_returns": list(state.get("returns", []))[-20:], "unpacked_from": str(model)}
+    (run / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
+    return summary
 
 
 def main(argv: list[str]) -> int:

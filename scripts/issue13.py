@@ -95,8 +95,24 @@ def run(name: str, args: list[str]) -> None:
     log(f"{name}: done in {time.time() - t:.0f} s")
 
 
-def train(cfg: str) -> tuple[str, list[str]]:
+def train(cfg: str) -> tuple[str, list[str]] | None:
+    """The training step of a config, or None when its run has spent its budget (a run unpacked from its model
+    directory on a fresh machine is not started again: a resume would first refill its RLPD prior buffer)."""
+    import yaml
+    c = yaml.safe_load((ROOT / cfg).read_text()) if (ROOT / cfg).is_file() else {}  # lhd names a missing one
+    s = RUNS.parent / c.get("out_dir", "-") / "summary.json"
+    st = json.loads(s.read_text()) if s.exists() else {}
+    if st and ((c.get("max_cpu_hours") and st.get("cpu_hours", 0) >= c["max_cpu_hours"])
+               or (c.get("total_loadings") and st.get("loadings", 0) >= c["total_loadings"])):
+        log(f"train_{Path(cfg).stem}: done ({st.get('loadings')} loadings, {st.get('cpu_hours', 0):.2f} CPU-h)")
+        return None
     return f"train_{Path(cfg).stem}", ["train", cfg, "--resume", "--no-progress"]
+
+
+def run_training(cfg: str) -> None:
+    step = train(cfg)
+    if step is not None:
+        run(*step)
 
 
 def snapshots(run_dir: str, fractions=FRACTIONS) -> list[int]:
@@ -178,15 +194,15 @@ def take_shared() -> None:
 
 
 def lane1() -> None:
-    run(*train("configs/repro_A2.yaml"))
-    run(*train("configs/repro_A.yaml"))
+    run_training("configs/repro_A2.yaml")
+    run_training("configs/repro_A.yaml")
     a = choose("A", "runs/repro_A", mpa=True)
     run(*protocol("A", a["ma"], a["positions"]))
     take_shared()
 
 
 def lane2() -> None:
-    run(*train("configs/repro_C.yaml"))
+    run_training("configs/repro_C.yaml")
     for name, run_dir in (("B", "runs/repro_B"), ("C", "runs/repro_C")):
         c = choose(name, run_dir)
         run(*protocol(name, c["ma"], "random"))
@@ -233,9 +249,25 @@ def _copy_records(src: Path, dst: Path) -> None:
             shutil.copy2(src / f, dst / f)
 
 
+#: training runs saved mid-way (`lhd export --with-log` into SAVED/train/<name>): the run directory and the stride of
+#: the snapshots kept (A's are its candidates; A2's are not needed, only its last state, which A starts from)
+TRAIN_SAVED = {"repro_A2": 10**9, "repro_A": 50}
+#: finished runs shipped as models/ (`lhd export`): a fresh machine unpacks them (no TensorBoard log)
+SHIPPED = {"repro_B": "models/B", "repro_C": "models/C"}
+
+
 def save() -> list[Path]:
-    """Copy every evaluation's records from runs/ to docs/data/table13 (to commit)."""
+    """Copy every evaluation's records from runs/ to docs/data/table13 (to commit), and the state of each training
+    run in TRAIN_SAVED (its checkpoint without buffers, the kept snapshots, its TensorBoard log)."""
+    sys.path.insert(0, str(ROOT))
+    from hrl.export import export
     done = []
+    for name, stride in TRAIN_SAVED.items():
+        if (RUNS / name / "checkpoints" / "last.pt").exists():
+            dst = SAVED / "train" / name
+            shutil.rmtree(dst, ignore_errors=True)
+            export(RUNS / name, dst, with_log=True, snapshot_stride=stride)
+            done.append(dst)
     for src, dst in _eval_dirs():
         if (src / "eval_meta.json").exists():
             _copy_records(src, dst)
@@ -248,8 +280,18 @@ def save() -> list[Path]:
 
 
 def restore() -> list[Path]:
-    """Copy saved records back where runs/ has no such evaluation (`lhd eval` then resumes from them)."""
+    """Copy saved records back where runs/ has no such evaluation (`lhd eval` then resumes from them), and unpack
+    the training runs runs/ lacks from their saved or shipped state (`lhd train --resume` continues them with empty
+    replay buffers; docs/results.md names where a run was so resumed)."""
+    sys.path.insert(0, str(ROOT))
+    from hrl.export import unpack
     done = []
+    for name, src in [(n, SAVED / "train" / n) for n in TRAIN_SAVED] + [(n, ROOT / m) for n, m in SHIPPED.items()]:
+        if not (RUNS / name / "checkpoints" / "last.pt").exists() and (src / "resume.pt").exists():
+            st = unpack(src, RUNS / name)
+            done.append(RUNS / name)
+            log(f"unpacked runs/{name} from {src.relative_to(ROOT)} ({st['loadings']} loadings, "
+                f"{st['cpu_hours']:.2f} CPU-h; replay buffers empty)")
     for dst, src in _eval_dirs():
         if not (dst / "eval_meta.json").exists() and (src / "eval_meta.json").exists():
             _copy_records(src, dst)

@@ -79,3 +79,30 @@ def test_export_of_a_snapshot_ships_that_snapshots_policies(tmp_path, tiny):
     assert (tmp_path / "model" / "ma_policy.pt").read_bytes() != (run / "ma_policy.pt").read_bytes()
     assert main([str(run), str(tmp_path / "m3"), "--snapshot", "3"]) == 2  # no snapshot there: named, nothing written
     assert not (tmp_path / "m3").exists()
+
+
+def test_unpack_rebuilds_the_run_a_fresh_machine_lost(tmp_path, tiny):
+    from hrl import checkpoint as ckpt
+    from hrl.export import unpack
+    run = tmp_path / "run"
+    tr = OptionsTrainer(load_train_config(tiny(run, total_loadings=4, checkpoint_every=2, policy_snapshot_every=2)))
+    tr.train()
+    export(run, tmp_path / "model", snapshot=2, with_log=True, snapshot_stride=4)
+    assert sorted(p.name for p in (tmp_path / "model" / "snapshots").iterdir()) == ["ma_policy_L4.pt"]
+    assert (tmp_path / "model" / "tb").is_dir()
+    back = tmp_path / "back"
+    summary = unpack(tmp_path / "model", back)
+    assert summary["loadings"] == 4 and (back / "snapshots" / "ma_policy_L4.pt").is_file()
+    # the last policy (not the shipped snapshot's): the same file content as the run's own ma_policy.pt
+    a, b = ckpt.load(run / "ma_policy.pt"), ckpt.load(back / "ma_policy.pt")
+    assert set(a) == set(b)
+    for k, v in a["actor"].items():
+        assert np.array_equal(v.numpy(), b["actor"][k].numpy())
+    # it acts, and resumes (buffers empty, counters carried on)
+    load_loading_controller(f"sac:{back}")
+    tr2 = OptionsTrainer(load_train_config(tiny(back, total_loadings=5, checkpoint_every=2)))
+    assert tr2.restore() and tr2.counters["loadings"] == 4 and len(tr2.ma.buffer) == 0
+    # never over an existing run
+    import pytest
+    with pytest.raises(FileExistsError):
+        unpack(tmp_path / "model", back)

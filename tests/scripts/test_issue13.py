@@ -125,3 +125,39 @@ def test_the_report_pairs_the_tuned_alc_before_and_after_the_settle_fix(tmp_path
     lines = m._settle_fix_check()
     assert "| mass [t] | 7.500 | 7.750 | +0.250 (0.250) |" in lines
     assert "2 loadings in common; 1 of them loaded the same mass to the bit." in lines
+
+
+def test_a_spent_training_run_is_not_started_again(tmp_path, monkeypatch):
+    m = _module(tmp_path, monkeypatch)
+    (tmp_path / "configs").mkdir()
+    (tmp_path / "configs" / "r.yaml").write_text("out_dir: runs/r\nmax_cpu_hours: 3.0\ntotal_loadings: 3000\n")
+    assert m.train("configs/r.yaml")[1][:2] == ["train", "configs/r.yaml"]  # no run yet: it starts
+    (tmp_path / "runs" / "r").mkdir(parents=True)
+    (tmp_path / "runs" / "r" / "summary.json").write_text(json.dumps({"loadings": 400, "cpu_hours": 2.1}))
+    assert m.train("configs/r.yaml") is not None                           # part-way: it resumes
+    (tmp_path / "runs" / "r" / "summary.json").write_text(json.dumps({"loadings": 602, "cpu_hours": 3.0}))
+    assert m.train("configs/r.yaml") is None                               # budget spent: skipped
+
+
+def test_a_fresh_machine_unpacks_the_training_runs_it_lost(tmp_path, monkeypatch):
+    m = _module(tmp_path, monkeypatch)
+    import hrl.export
+    calls = []
+
+    def fake_unpack(src, dst):
+        calls.append((Path(src).relative_to(tmp_path).as_posix(), Path(dst).name))
+        (Path(dst) / "checkpoints").mkdir(parents=True)
+        (Path(dst) / "checkpoints" / "last.pt").write_bytes(b"")
+        return {"loadings": 1, "cpu_hours": 0.1}
+
+    monkeypatch.setattr(hrl.export, "unpack", fake_unpack)
+    monkeypatch.setattr(m, "SHIPPED", {"repro_B": "models/B"})
+    monkeypatch.setattr(m, "TRAIN_SAVED", {"repro_A2": 10**9, "repro_A": 50})
+    for src in ("models/B", "saved/train/repro_A2"):
+        (tmp_path / src).mkdir(parents=True)
+        (tmp_path / src / "resume.pt").write_bytes(b"")
+    m.restore()
+    assert sorted(calls) == [("models/B", "repro_B"), ("saved/train/repro_A2", "repro_A2")]  # repro_A: none saved
+    calls.clear()
+    m.restore()            # the runs are there now: nothing is unpacked over them
+    assert calls == []
