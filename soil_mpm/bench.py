@@ -61,7 +61,10 @@ def _push(s, bucket, n_envs, speed, step, seconds):
 
 def run(preset: str = "train", seconds: float = 2.0, speed: float = 1.6, n_envs: int = 1, step: float = 1.0 / 128,
         threads: int | None = None, shape: str = "convex", sleep: bool = True, pile_mass: float | None = None,
-        compare: bool = True, pile_depth: float | None = None, x_min: float | None = None) -> dict:
+        compare: bool = True, pile_depth: float | None = None, x_min: float | None = None,
+        overrides: dict | None = None) -> dict:
+    """The bench's record; `overrides` (nested, e.g. {"resolution": {"cfl": 0.6}}) patch the preset's soil config
+    (a wrong key is named by the config loader)."""
     from . import runtime
     rt = runtime.init(threads=threads)
     from . import piles
@@ -69,7 +72,9 @@ def run(preset: str = "train", seconds: float = 2.0, speed: float = 1.6, n_envs:
     from .solver import MPMSolver
     from .tools import make_bucket
     t_setup = time.time()
-    over = {"sleep": {"enabled": bool(sleep)}}
+    from omegaconf import OmegaConf
+    over = OmegaConf.to_container(OmegaConf.merge(OmegaConf.create(dict(overrides or {})),
+                                                  {"sleep": {"enabled": bool(sleep)}}))
     if pile_mass is not None:
         over["pile"] = {"mass": float(pile_mass)}
     if x_min is not None:
@@ -145,12 +150,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-sleep", "--no-zone", dest="no_zone", action="store_true",
                     help="switch the active zone off (every particle simulated)")
     ap.add_argument("--no-compare", action="store_true", help="skip the zone-off comparison run")
+    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                    help="soil config overrides (dotted keys, e.g. resolution.cfl=0.6 material.youngs_modulus=3e6)")
     a = ap.parse_args(argv)
+    from lhd_common.config import ConfigError, parse_overrides
+    try:
+        overrides = parse_overrides(a.set)
+    except ConfigError as e:
+        ap.error(str(e))
     if a.pile_mass is not None and not (a.pile_mass > 0 and np.isfinite(a.pile_mass)):
         ap.error(f"--pile-mass must be a positive number of kg, got {a.pile_mass}")
-    res = run(a.preset, a.seconds, a.speed, a.envs, a.step, threads=a.threads, shape=a.shape, sleep=not a.no_zone,
-              pile_mass=a.pile_mass, compare=not a.no_compare, pile_depth=a.pile_depth,
-              x_min=a.x_min)
+    try:
+        res = run(a.preset, a.seconds, a.speed, a.envs, a.step, threads=a.threads, shape=a.shape, sleep=not a.no_zone,
+                  pile_mass=a.pile_mass, compare=not a.no_compare, pile_depth=a.pile_depth,
+                  x_min=a.x_min, overrides=overrides)
+    except ConfigError as e:
+        print(f"lhd bench soil: {e}", file=sys.stderr)
+        return 2
+    if a.set:
+        res["overrides"] = overrides
     print(json.dumps(res))
     sys.stdout.flush()
     return 0
