@@ -430,6 +430,12 @@ def report(out: Path) -> Path:
     md += _settle_fix_check()
     if curves:
         md += ["![training curves](training_curves.png)", ""]
+    lost = [lab for lab, d in TRAINING if not (ROOT / d / "tb").is_dir() and (ROOT / d / "summary.json").exists()]
+    if lost:
+        md += [f"No TensorBoard log here for {', '.join(lost)}: the run was unpacked from its exported state on a "
+               "fresh machine (the log stayed on the machine that trained it; `models/<X>/curve.png` is its curve, "
+               "and `training_curves_first_machine.png` the figure drawn there on 18 Dec, with A's first, lost run "
+               "at 385 loadings).", ""]
     (out / "costs.json").write_text(json.dumps(costs, indent=1) + "\n")
     (out / "README.md").write_text("\n".join(md))
     return out / "README.md"
