@@ -5,7 +5,8 @@ Written to MODEL_DIR (e.g. models/B):
     ma_policy.pt / mpa_policy.pt   the acting policies (what `lhd eval --ma sac:MODEL_DIR` and the demo load):
                                    the run's last, or with `--snapshot N` its snapshots at loading N
                                    (snapshots/*_policy_LN.pt, e.g. the one a validation chose)
-    resume.pt                      the run's last checkpoint without its replay buffers (networks, targets,
+    resume.pt                      the run's last checkpoint without its replay buffers (but those of at most
+                                   `keep_buffers_upto` transitions; networks, targets,
                                    optimisers, alpha, normaliser, counters, RNG states): a later session on a
                                    fresh machine continues from it with `lhd train CONFIG --resume` after copying
                                    it to OUT/checkpoints/last.pt; the buffers start empty (and an RLPD prior
@@ -125,7 +126,10 @@ def plot_curve(scalars: dict, path: Path, title: str, window: int = 10) -> None:
 
 
 def export(run_dir: str | Path, model_dir: str | Path, title: str | None = None, sessions: int | None = None,
-           last: int = 20, snapshot: int | None = None, with_log: bool = False, snapshot_stride: int = 1) -> dict:
+           last: int = 20, snapshot: int | None = None, with_log: bool = False, snapshot_stride: int = 1,
+           keep_buffers_upto: int = 0) -> dict:
+    """`keep_buffers_upto`: replay/prior buffers holding at most this many transitions stay in resume.pt (e.g. an
+    MPA's few demonstration loadings, which a resume cannot collect again); larger ones are dropped."""
     run, out = Path(run_dir), Path(model_dir)
     last_ckpt = run / "checkpoints" / "last.pt"
     if not last_ckpt.is_file():
@@ -148,7 +152,10 @@ def export(run_dir: str | Path, model_dir: str | Path, title: str | None = None,
     for name, p in acting.items():
         shutil.copy2(p, out / name)
     light = dict(state)
-    light["agents"] = {k: {kk: vv for kk, vv in a.items() if kk not in ("buffer", "prior")}
+    def small(v) -> bool:
+        return isinstance(v, dict) and int(v.get("size", 1 << 62)) <= keep_buffers_upto
+
+    light["agents"] = {k: {kk: vv for kk, vv in a.items() if kk not in ("buffer", "prior") or small(vv)}
                        for k, a in state["agents"].items()}
     ckpt.atomic_save(light, out / "resume.pt")
     if (run / "config.yaml").is_file():

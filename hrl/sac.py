@@ -286,5 +286,6 @@ class SAC:
         self.normalizer_frozen = bool(d.get("normalizer_frozen", False))
         if "buffer" in d:
             self.buffer.load_state_dict(d["buffer"])
-            if self.prior is not None and d.get("prior") is not None:
-                self.prior.load_state_dict(d["prior"])
+        # a light checkpoint (hrl.export) may keep a small prior (demonstration) buffer without the online one
+        if self.prior is not None and d.get("prior") is not None:
+            self.prior.load_state_dict(d["prior"])

@@ -266,7 +266,8 @@ def save() -> list[Path]:
         if (RUNS / name / "checkpoints" / "last.pt").exists():
             dst = SAVED / "train" / name
             shutil.rmtree(dst, ignore_errors=True)
-            export(RUNS / name, dst, with_log=True, snapshot_stride=stride)
+            # A2's MPA prior (the edge rule's 10 demonstration loadings) is kept: a resume cannot collect it again
+            export(RUNS / name, dst, with_log=True, snapshot_stride=stride, keep_buffers_upto=100)
             done.append(dst)
     for src, dst in _eval_dirs():
         if (src / "eval_meta.json").exists():

@@ -106,3 +106,28 @@ def test_unpack_rebuilds_the_run_a_fresh_machine_lost(tmp_path, tiny):
     import pytest
     with pytest.raises(FileExistsError):
         unpack(tmp_path / "model", back)
+
+
+def test_a_small_demonstration_buffer_survives_the_export_and_comes_back(tmp_path, tiny):
+    """An MPA's few scripted-rule loadings (its prior buffer) stay in resume.pt under keep_buffers_upto; the online
+    buffers do not; a resumed trainer has the prior back and an empty online buffer."""
+    from hrl import checkpoint as ckpt
+    from hrl.export import unpack
+    cfg = tiny(tmp_path / "run", total_loadings=10, checkpoint_every=20, high_level="mpa", train_mpa=True,
+               mpa_prior_controller="fixed:1.5", mpa_prior_loadings=4, mpa_pretrain_updates=20)
+    cfg["mpa"]["sac"].update(prior_fraction=0.5, prior_buffer_size=50, bc_weight=0.4)
+    tr = OptionsTrainer(load_train_config(cfg))
+    tr.train()
+    assert len(tr.mpa.prior) == 4
+    assert len(tr.mpa.buffer) == 6
+    export(tmp_path / "run", tmp_path / "model", keep_buffers_upto=4)
+    mpa = ckpt.load(tmp_path / "model" / "resume.pt")["agents"]["mpa"]
+    assert mpa["prior"]["size"] == 4 and "buffer" not in mpa           # the 4 demonstrations kept, 6 online dropped
+    assert "buffer" not in ckpt.load(tmp_path / "model" / "resume.pt")["agents"]["ma"]
+    unpack(tmp_path / "model", tmp_path / "back")
+    cfg2 = dict(cfg, out_dir=str(tmp_path / "back"), total_loadings=11)
+    tr2 = OptionsTrainer(load_train_config(cfg2))
+    assert tr2.restore()
+    assert len(tr2.mpa.prior) == 4 and len(tr2.ma.buffer) == 0
+    export(tmp_path / "run", tmp_path / "model0")                      # the default keeps none
+    assert "prior" not in ckpt.load(tmp_path / "model0" / "resume.pt")["agents"]["mpa"]
