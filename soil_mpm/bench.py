@@ -72,9 +72,8 @@ def run(preset: str = "train", seconds: float = 2.0, speed: float = 1.6, n_envs:
     from .solver import MPMSolver
     from .tools import make_bucket
     t_setup = time.time()
-    from omegaconf import OmegaConf
-    over = OmegaConf.to_container(OmegaConf.merge(OmegaConf.create(dict(overrides or {})),
-                                                  {"sleep": {"enabled": bool(sleep)}}))
+    over = dict(overrides or {})
+    over["sleep"] = {**over.get("sleep", {}), "enabled": bool(sleep)}
     if pile_mass is not None:
         over["pile"] = {"mass": float(pile_mass)}
     if x_min is not None:
