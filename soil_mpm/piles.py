@@ -193,7 +193,7 @@ SOURCE_DIR = Path(__file__).resolve().parent
 #: scenarios, docs): editing them keeps the cached piles; every other module, new ones included,
 #: is hashed
 NOT_PILE_SOURCES = frozenset({"__init__.py", "bench.py", "demo.py", "cli.py", "scenarios.py", "earthmoving.py", "pool.py",
-                              "taichi_frontend.py"})
+                              "taichi_frontend.py", "launch.py"})
 
 
 def _source_hash() -> str:

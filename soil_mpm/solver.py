@@ -32,6 +32,7 @@ from lhd_common.drift import DriftGeometry, load_drift
 from lhd_common.geometry import ToolGeometry, quat_to_matrix
 
 from . import runtime
+from .launch import fast
 from .boundary import BoundaryMixin
 from .config import SoilConfig, load_soil_config
 from .constitutive import MODEL_DP, MODEL_MC
@@ -210,6 +211,11 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
         self.err_nan = ti.field(ti.i32, shape=E)
         self.err_esc = ti.field(ti.i32, shape=E)
         self.err_first = ti.field(ti.i32, shape=E)
+        # the kernels launched every soil step, without Taichi's per-call Python (soil_mpm/launch.py)
+        self._fk_p2g, self._fk_substep, self._fk_zone_update = fast(self.k_p2g), fast(self.k_substep), \
+            fast(self.k_zone_update)
+        self._fk_readback, self._fk_tool_upload, self._fk_get_x = fast(self.k_readback), fast(self.k_tool_upload), \
+            fast(self.k_get_x)
 
         self._init_state()
 
@@ -535,7 +541,7 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
             h[envs, 0:13] = st
             h[envs, 13] = 1.0
         self._vt = None
-        self.k_tool_upload(h)
+        self._fk_tool_upload(h)
 
     @ti.kernel
     def k_tool_upload(self, h: ti.types.ndarray()):
@@ -557,7 +563,7 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
     def disable_tool(self, env: int | None = None) -> None:
         self._tool_host[self._envs(env), 13] = 0.0
         self._vt = None
-        self.k_tool_upload(self._tool_host)
+        self._fk_tool_upload(self._tool_host)
 
     def tool_pose(self, env: int) -> tuple[np.ndarray, np.ndarray]:
         """Current tool (position, quaternion xyzw) of env (advanced by the last step)."""
@@ -611,7 +617,7 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
         zone_on = 1 if self.sleep_on else 0
         # locals: every attribute read of a ti.data_oriented instance goes through Taichi's Python
         # __getattribute__ (about a microsecond each)
-        p2g, substep, zone_update = self.k_p2g, self.k_substep, self.k_zone_update
+        p2g, substep, zone_update = self._fk_p2g, self._fk_substep, self._fk_zone_update
         count, stamp, every = self._substep_count, self._stamp, self.check_every
         try:
             for k in range(n):
@@ -630,7 +636,7 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
                         p2g(dt, stamp + 1)
         finally:
             self._substep_count, self._stamp = count, stamp
-        self.k_readback(self._rb)
+        self._fk_readback(self._rb)
         self.time += duration
         self._vmax = self._rb[:, RB_VMAX].copy()
         self._check_errors()
@@ -726,7 +732,7 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
         n = self._n_host[env]
         x = np.zeros((max(n, 1), 3), np.float32)
         if n:
-            self.k_get_x(env, n, x)
+            self._fk_get_x(env, n, x)
         return x[:n].astype(np.float64)
 
     def total_mass(self, env: int) -> float:
