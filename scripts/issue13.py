@@ -45,6 +45,11 @@ FRACTIONS = (0.56, 0.74, 0.87, 1.0)
 VALIDATION = ["--loadings", "40", "--seed", "777", "--no-progress"]
 ENV = {"LHD_TI_THREADS": "1", "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg",
        "TI_OFFLINE_CACHE_FILE_PATH": str(ROOT / ".cache" / "taichi")}
+#: Every row of the table runs on one world: the soil, vehicle and coupling code of this commit (B's and C's
+#: training and protocols, A2, A and the ALCs' protocols). The steps run from a git worktree of it beside the
+#: checkout (its runs/ and .cache/ are links to the checkout's), so the checkout's code can move on meanwhile.
+WORLD_COMMIT = "bea133ec5acdd91ebf504dd3166f2c48e4777c3e"
+WORLD = ROOT.parent / f"{ROOT.name}-world13"
 
 _children: set[subprocess.Popen] = set()
 _lock = threading.Lock()
@@ -69,6 +74,25 @@ def _others_running(key: str) -> list[int]:
     return pids
 
 
+def ensure_world() -> Path:
+    """The worktree of WORLD_COMMIT the steps run in (made if missing, e.g. on a fresh machine)."""
+    if not (WORLD / ".git").exists():
+        subprocess.run(["git", "worktree", "prune"], cwd=ROOT, check=True)
+        subprocess.run(["git", "worktree", "add", "--detach", str(WORLD), WORLD_COMMIT], cwd=ROOT, check=True,
+                       stdout=subprocess.DEVNULL)
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=WORLD, check=True, capture_output=True, text=True)
+    if head.stdout.strip() != WORLD_COMMIT:
+        raise RuntimeError(f"{WORLD} is at {head.stdout.strip()}, not the table's world {WORLD_COMMIT}")
+    for name in ("runs", ".cache"):
+        (ROOT / name).mkdir(exist_ok=True)
+        link = WORLD / name
+        if not link.is_symlink():
+            if link.exists():
+                raise RuntimeError(f"{link} exists and is not a link to {ROOT / name}")
+            link.symlink_to(ROOT / name, target_is_directory=True)
+    return WORLD
+
+
 def run(name: str, args: list[str]) -> None:
     """Run one `lhd` step to its end (its output appended to runs/issue13/<name>.log); raise if it fails. A
     step already running outside this script (the same training config or output directory) is waited for,
@@ -84,7 +108,9 @@ def run(name: str, args: list[str]) -> None:
     log(f"{name}: lhd {' '.join(args)}")
     t = time.time()
     with open(LOGS / f"{name}.log", "a") as f:
-        p = subprocess.Popen(LHD + args, cwd=ROOT, stdout=f, stderr=subprocess.STDOUT, env={**os.environ, **ENV})
+        # cwd: the world's worktree, whose packages `python -m` imports (the checkout's come after them)
+        p = subprocess.Popen(LHD + args, cwd=ensure_world(), stdout=f, stderr=subprocess.STDOUT,
+                             env={**os.environ, **ENV})
         with _lock:
             _children.add(p)
         rc = p.wait()
@@ -462,6 +488,7 @@ def main(argv: list[str]) -> int:
             print(d.relative_to(ROOT))
         return 0
     restore()
+    log(f"steps run in {ensure_world()} (the world of commit {WORLD_COMMIT[:10]})")
 
     def stop(*_):
         with _lock:
