@@ -131,7 +131,12 @@ class BoundaryMixin:
         """World transforms and bounding box of env e's tool parts at its current pose."""
         lo = ti.Vector([1e9, 1e9, 1e9])
         hi = ti.Vector([-1e9, -1e9, -1e9])
+        llo = ti.Vector([1e9, 1e9, 1e9])
+        lhi = ti.Vector([-1e9, -1e9, -1e9])
         for k in range(self.n_parts[None]):
+            lext = ti.abs(self.part_R[k]) @ self.part_h[k]
+            llo = ti.min(llo, self.part_c[k] - lext)
+            lhi = ti.max(lhi, self.part_c[k] + lext)
             R = self.tR[e] @ self.part_R[k]
             c = self.tpos[e] + self.tR[e] @ self.part_c[k]
             self.pw_R[e, k] = R
@@ -141,6 +146,8 @@ class BoundaryMixin:
             hi = ti.max(hi, c + ext)
         self.t_lo[e] = lo
         self.t_hi[e] = hi
+        self.t_llo[e] = llo
+        self.t_lhi[e] = lhi
         for s in ti.static(range(2)):
             self.edge_w[e, s] = self.tpos[e] + self.tR[e] @ self.edge_local[s]
 

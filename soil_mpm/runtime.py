@@ -82,8 +82,26 @@ def init(arch: str | None = None, threads: int | None = None, seed: int | None =
         install()  # memoised front-end lookups: about half of a solver's compile time (docs/soil_mpm.md)
         ti.init(**kw)
         _state = {"arch": arch, "threads": threads, "seed": seed, "debug": debug,
-                  "advanced_optimization": bool(advanced_optimization)}
+                  "advanced_optimization": bool(advanced_optimization),
+                  "serial_loops": _serial_loops(arch, threads)}
         return dict(_state)
+
+
+def _serial_loops(arch: str, threads: int) -> bool:
+    """Whether the solvers' kernels run their loops on the calling thread (``ti.loop_config(serialize=True)``).
+
+    On the CPU Taichi's launching thread runs no parallel loop itself: it hands each one to the
+    thread pool and sleeps until the pool is done, even with one pool thread, so a one-thread run
+    pays two thread switches per parallel loop, and on a busy machine each wake-up can wait for a
+    core (docs/soil_mpm.md, "Speed design"). With one thread the loops are therefore serialised:
+    the same iterations in the same order on the caller's thread. ``LHD_TI_SERIAL_LOOPS`` (0 or 1)
+    overrides the choice."""
+    env = os.environ.get("LHD_TI_SERIAL_LOOPS")
+    if env is not None:
+        if env not in ("0", "1"):
+            raise RuntimeConfigError(f"soil_mpm.runtime.init: LHD_TI_SERIAL_LOOPS must be 0 or 1, got {env!r}")
+        return env == "1"
+    return arch == "cpu" and threads == 1
 
 
 def settings() -> dict | None:

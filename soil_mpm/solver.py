@@ -101,7 +101,9 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
             raise ValueError(f"MPMSolver: n_envs must be an integer >= 1, got {n_envs!r}")
         if not isinstance(max_particles, (int, np.integer)) or max_particles < 1:
             raise ValueError(f"MPMSolver: max_particles must be an integer >= 1, got {max_particles!r}")
-        runtime.init()
+        rt = runtime.init()
+        #: loops serialised on the calling thread (one-thread CPU runs: runtime._serial_loops); a compile-time constant
+        self.serial = bool(rt["serial_loops"])
         self.cfg = cfg if cfg is not None else load_soil_config()
         self.drift = drift if drift is not None else load_drift()
         c, d = self.cfg, self.drift
@@ -169,6 +171,7 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
         self.gv = ti.Vector.field(3, ti.f32, shape=G3)
         self.gwake = ti.field(ti.i8, shape=G3)
         self.chit = ti.field(ti.i32, shape=(E, self.NX, self.NY))     # column visited this substep
+        self.zr = ti.field(ti.i32, shape=(self.K, E, 2))  # per P2G partition: lowest and highest stencil base z
         self.cbox = ti.field(ti.i32, shape=(E, 4))  # the check substep's visited columns: i0, i1, j0, j1
         self.col_f = ti.Vector.field(3, ti.f32, shape=(E, self.NX, self.NY))
         self.col_t = ti.Vector.field(3, ti.f32, shape=(E, self.NX, self.NY))
@@ -203,6 +206,8 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
         self.pw_R = ti.Matrix.field(3, 3, ti.f32, shape=(E, self.MAXP))
         self.t_lo = ti.Vector.field(3, ti.f32, shape=E)
         self.t_hi = ti.Vector.field(3, ti.f32, shape=E)
+        self.t_llo = ti.Vector.field(3, ti.f32, shape=E)  # the tool's box in its own frame (zone test)
+        self.t_lhi = ti.Vector.field(3, ti.f32, shape=E)
         self.edge_w = ti.Vector.field(3, ti.f32, shape=(E, 2))
         self.imp_f = ti.Vector.field(3, ti.f64, shape=E)
         self.imp_t = ti.Vector.field(3, ti.f64, shape=E)
@@ -389,6 +394,7 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
 
     @ti.kernel
     def k_get_x(self, e: ti.i32, n: ti.i32, x: ti.types.ndarray()):
+        ti.loop_config(serialize=self.serial)
         for p in range(n):
             for a in ti.static(range(3)):
                 x[p, a] = self.x[e, p][a]
@@ -398,7 +404,7 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
         counter, time, grid-speed history): the same calls after reset() give the same results.
         (Environments share the CFL substep, so a run of one env is reproducible given the
         whole batch's inputs.)"""
-        for f in (self.g4, self.gv, self.gwake, self.chit, self.cbox, self.col_f, self.col_t, self.col_v, self.sm, self.sf,
+        for f in (self.g4, self.gv, self.gwake, self.chit, self.cbox, self.zr, self.col_f, self.col_t, self.col_v, self.sm, self.sf,
                   self.imp_f, self.imp_t, self.vmax_step, self.n_part, self.n_act, self.nmax_act, self.nmax_part,
                   self.changed, self.full_check, self.err_nan, self.err_esc, self.state, self.calm, self.x, self.v, self.C, self.sig,
                   self.tool_on):

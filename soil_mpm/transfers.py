@@ -39,13 +39,19 @@ class TransferMixin:
     @ti.kernel
     def k_p2g(self, dt: ti.f32, stamp: ti.i32):
         """P2G of every active particle (partition c of env e's list into grid copy c)."""
-        ti.loop_config(block_dim=1, block_dim_adaptive=False)  # one task a partition
+        ti.loop_config(block_dim=1, block_dim_adaptive=False, serialize=self.serial)  # one task a partition
         for e, c in ti.ndrange(self.E, self.K):
             lo, hi, pm = self._partition(e, c)
+            zlo = self.NZ
+            zhi = -1
             for k in range(lo, hi):
                 p = self.alist[e, k]
                 if self.state[e, p] != FAILED:  # frozen until the list is compacted
-                    self._scatter(c, e, p, dt, pm, stamp)
+                    bz = self._scatter(c, e, p, dt, pm, stamp)
+                    zlo = ti.min(zlo, bz)
+                    zhi = ti.max(zhi, bz)
+            self.zr[c, e, 0] = zlo
+            self.zr[c, e, 1] = zhi
 
     @ti.func
     def _partition(self, e, c):
@@ -62,20 +68,13 @@ class TransferMixin:
         # 1. grid update of the visited columns; on check substeps also of a one-column ring
         #    around them (its static-only nodes are tested for balance: terrain next to the
         #    zone that lost support), or of every column after a terrain edit (full_check)
-        for e, i, j in self.chit:
-            visit = self.chit[e, i, j] == 2 * stamp
-            if check and not visit:
-                ring = self.full_check[e]
-                for a, b in ti.static(ti.ndrange((-1, 2), (-1, 2))):
-                    ia = ti.min(ti.max(i + a, 0), self.NX - 1)
-                    jb = ti.min(ti.max(j + b, 0), self.NY - 1)
-                    if self.chit[e, ia, jb] == 2 * stamp:
-                        ring = 1
-                if ring:
-                    visit = True
-                    self.chit[e, i, j] = 2 * stamp + 1
-            if visit:
-                self._grid_column(e, i, j, dt, damping, check)
+        if ti.static(self.serial):  # a struct-for cannot be serialised: the same columns in a range-for
+            ti.loop_config(serialize=True)
+            for e, i, j in ti.ndrange(self.E, self.NX, self.NY):
+                self._visit_column(e, i, j, dt, damping, check, stamp)
+        else:
+            for e, i, j in self.chit:
+                self._visit_column(e, i, j, dt, damping, check, stamp)
         # 2. the tool's reaction and the grid speed; advance the tool (serial: small)
         ti.loop_config(serialize=True)
         for e in range(self.E):
@@ -106,16 +105,23 @@ class TransferMixin:
                 self._tool_advance(e, dt)
         # 3. G2P (stress update, advection, errors, the merge test) [+ P2G of the next substep]
         if ti.static(scatter_next):
-            ti.loop_config(block_dim=1, block_dim_adaptive=False)  # one task a partition
+            ti.loop_config(block_dim=1, block_dim_adaptive=False, serialize=self.serial)  # one task a partition
             for e, c in ti.ndrange(self.E, self.K):
                 lo, hi, pm = self._partition(e, c)
+                zlo = self.NZ
+                zhi = -1
                 for k in range(lo, hi):
                     p = self.alist[e, k]
                     if self.state[e, p] != FAILED:
                         self._g2p(e, p, dt, zone_on)
                         if self.state[e, p] != FAILED:
-                            self._scatter(c, e, p, dt, pm, stamp + 1)
+                            bz = self._scatter(c, e, p, dt, pm, stamp + 1)
+                            zlo = ti.min(zlo, bz)
+                            zhi = ti.max(zhi, bz)
+                self.zr[c, e, 0] = zlo
+                self.zr[c, e, 1] = zhi
         else:
+            ti.loop_config(serialize=self.serial)
             for e, k in ti.ndrange(self.E, self.nmax_act[None]):
                 if k < self.n_act[e]:
                     p = self.alist[e, k]
@@ -123,7 +129,37 @@ class TransferMixin:
                         self._g2p(e, p, dt, zone_on)
 
     @ti.func
+    def _visit_column(self, e, i, j, dt, damping, check, stamp):
+        """The grid pass on column (i, j) of env e if the scatter visited it this substep, or (check
+        substeps) if it lies in the one-column ring around the visited ones (then stamped 2*stamp + 1)."""
+        visit = self.chit[e, i, j] == 2 * stamp
+        if check and not visit:
+            ring = self.full_check[e]
+            for a, b in ti.static(ti.ndrange((-1, 2), (-1, 2))):
+                ia = ti.min(ti.max(i + a, 0), self.NX - 1)
+                jb = ti.min(ti.max(j + b, 0), self.NY - 1)
+                if self.chit[e, ia, jb] == 2 * stamp:
+                    ring = 1
+            if ring:
+                visit = True
+                self.chit[e, i, j] = 2 * stamp + 1
+        if visit:
+            # the nodes the scatter can have written: the stencil bases' z range of every partition
+            # (nodes above and below hold no mass, and G2P reads only nodes its particle wrote); on
+            # check substeps the whole column (static-only nodes are tested for balance)
+            k0 = 0
+            k1 = self.NZ
+            if not check:
+                k0 = self.NZ
+                k1 = 0
+                for c in ti.static(range(self.K)):
+                    k0 = ti.min(k0, self.zr[c, e, 0])
+                    k1 = ti.max(k1, self.zr[c, e, 1] + 3)
+            self._grid_column(e, i, j, dt, damping, check, k0, k1)
+
+    @ti.func
     def _scatter(self, c, e, p, dt, pm, stamp):
+        """P2G of particle p into grid copy c; returns its stencil base's z index."""
         xp = self.x[e, p]
         base, fx, w = self._weights(xp)
         stress = (-dt * self.p_vol * self.J[e, p] * 4.0 * self.inv_dx * self.inv_dx) * self.sig[e, p]
@@ -139,9 +175,10 @@ class TransferMixin:
             mom = wt * (mv + affine @ dpos)
             # plain load/add/store: only this partition's thread writes grid copy c
             self.g4[c, e, I] = self.g4[c, e, I] + ti.Vector([mom[0], mom[1], mom[2], wt * pm])
+        return base[2]
 
     @ti.func
-    def _grid_column(self, e, i, j, dt, damping, check):
+    def _grid_column(self, e, i, j, dt, damping, check, k0, k1):
         """Grid update of column (i, j) of env e: momentum to velocity with the terrain's
         static mass and stress force, gravity, tool and drift conditions; the column's tool
         reaction and fastest node; the terrain-balance flags."""
@@ -153,7 +190,7 @@ class TransferMixin:
         tool = self.tool_on[e]
         lo = self.t_lo[e] - self.tool_margin
         hi = self.t_hi[e] + self.tool_margin
-        for k in range(self.NZ):
+        for k in range(k0, k1):
             g4 = ti.Vector([0.0, 0.0, 0.0, 0.0])
             for c in ti.static(range(self.K)):
                 g4 += self.g4[c, e, i, j, k]
@@ -244,8 +281,7 @@ class TransferMixin:
             # merge test: at rest outside the zone for t_sleep
             near = 0
             if tool:
-                lo, hi = self._zone_box(e)
-                near = in_box(xn, lo, hi)
+                near = self._in_zone(e, xn)
             if (not near) and nv.norm() < self.v_sleep and nC.norm() * self.dx < self.v_sleep:
                 self.calm[e, p] += dt
                 if self.calm[e, p] >= self.t_sleep:

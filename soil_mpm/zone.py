@@ -61,6 +61,12 @@ class ZoneMixin:
     def _zone_box(self, e):
         return self.t_lo[e] - self.zone_margin, self.t_hi[e] + self.zone_margin
 
+    @ti.func
+    def _in_zone(self, e, xp):
+        """1 if xp lies in env e's zone: the tool's own (tool-frame) bounding box grown by the margin."""
+        q = self.tR[e].transpose() @ (xp - self.tpos[e])
+        return in_box(q, self.t_llo[e] - self.zone_margin, self.t_lhi[e] + self.zone_margin)
+
     @ti.kernel
     def k_zone_update(self, zone_on: ti.i32, stamp: ti.i32):
         """After a check substep: merge calm particles into the terrain, activate terrain in the
@@ -78,6 +84,7 @@ class ZoneMixin:
                     self.changed[e] = 1
         # activation (terrain): a cheap test per terrain particle, O(pile) every check_every
         # substeps; the per-substep loops never visit the terrain
+        ti.loop_config(serialize=self.serial)
         for e, p in ti.ndrange(self.E, self.nmax_part[None]):
             if p < self.n_part[e] and self.state[e, p] == ASLEEP:
                 xp = self.x[e, p]
@@ -85,8 +92,7 @@ class ZoneMixin:
                 if zone_on == 0:
                     wake = 1
                 elif self.tool_on[e]:
-                    lo, hi = self._zone_box(e)
-                    wake = in_box(xp, lo, hi)
+                    wake = self._in_zone(e, xp)
                 if wake == 0:
                     Ib = ti.cast((xp - ti.Vector([self.ox, self.oy, self.oz])) * self.inv_dx, ti.i32)
                     near = 0
