@@ -46,7 +46,8 @@ from .profiling import PhaseProfiler
 
 CACHE_DIR = Path(os.environ.get("LHD_CACHE_DIR", Path(__file__).resolve().parent.parent / ".cache" / "piles"))
 HEIGHTMAP_DX = 0.32  # m, column size of the surface heightmap (the paper's terrain grid)
-SoilSimulationError = RuntimeError  # replaced by soil_mpm's class when a world is built
+SoilSimulationError = RuntimeError  # replaced by soil_mpm's classes when a world is built
+ToolOutsideGridError = ValueError
 
 
 def hull_halfspaces(points: np.ndarray) -> np.ndarray:
@@ -104,12 +105,12 @@ class CoupledWorld:
 
     def __init__(self, cfg: EnvConfig, n_envs: int = 1, seed: int | None = None):
         from soil_mpm.config import load_soil_config
-        global SoilSimulationError
+        global SoilSimulationError, ToolOutsideGridError
         from soil_mpm import pool
-        from soil_mpm.solver import SoilSimulationError as _soil_error
+        from soil_mpm.solver import SoilSimulationError as _soil_error, ToolOutsideGridError as _outside
         from vehicle.loader import Loader
 
-        SoilSimulationError = _soil_error
+        SoilSimulationError, ToolOutsideGridError = _soil_error, _outside
 
         if n_envs < 1:
             raise ValueError(f"CoupledWorld needs n_envs >= 1, got {n_envs}")
@@ -365,15 +366,14 @@ class CoupledWorld:
                     pos = np.zeros((self.n_envs, 3)); quat = np.zeros((self.n_envs, 4)); quat[:, 3] = 1
                     lv = np.zeros((self.n_envs, 3)); av = np.zeros((self.n_envs, 3))
                     for i, veh in enumerate(self.vehicles):
-                        p, q = veh.bucket_pose()
-                        pos[i], quat[i] = p, q
                         if active[i]:
-                            lv[i], av[i] = veh.bucket_velocity()
-                    fits = self.soil.tool_fits(pos)
-                    if fits.all():
+                            pos[i], quat[i], lv[i], av[i] = veh.bucket_state()
+                        else:
+                            pos[i], quat[i] = veh.bucket_pose()
+                    try:  # nothing is set if a tool lies outside the grid
                         self.soil.set_tool_state(pos, quat, lv, av)
-                    else:
-                        self._tool_outside_grid(pos, quat, lv, av, fits)
+                    except ToolOutsideGridError:
+                        self._tool_outside_grid(pos, quat, lv, av, self.soil.tool_fits(pos))
                 try:
                     with prof("soil"):
                         res = self.soil.step(cfg.physics_dt)
@@ -428,6 +428,8 @@ class CoupledWorld:
         in the last step has blown up; its soil is emptied (so that the CFL substep count of the
         shared solver does not explode for every env) and its loading ends as a soil failure."""
         vmax = self.soil.max_grid_speed()
+        if vmax.max() <= self.MAX_SOIL_SPEED:  # the common case, in one numpy call
+            return
         for j in np.flatnonzero((vmax > self.MAX_SOIL_SPEED) & has_soil):
             self.soil_error[j] = (f"soil blow-up: grid speed {vmax[j]:.0f} m/s > {self.MAX_SOIL_SPEED:.0f} m/s "
                                   f"in env {j} at soil time {self.soil.time:.3f} s; its pile was discarded")

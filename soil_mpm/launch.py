@@ -77,7 +77,8 @@ class FastKernel:
         key = k.ensure_compiled(*full)
         t_kernel = k.compiled_kernels[key]
         prog = impl.get_runtime().prog
-        return (t_kernel, prog.compile_kernel(prog.config(), prog.get_device_caps(), t_kernel), tuple(setters)), ret
+        return (t_kernel, prog.compile_kernel(prog.config(), prog.get_device_caps(), t_kernel), tuple(setters),
+                [None, {}]), ret
 
     def _signature(self, args):
         sig = []
@@ -93,9 +94,7 @@ class FastKernel:
     def __call__(self, *args):
         if not ENABLED or self.templates is None:
             return self.bound(*args)
-        from taichi.lang import impl
-
-        prog = impl.get_runtime().prog
+        prog = _runtime().prog
         if prog is not self.prog:  # a new Taichi program: what was compiled before is gone
             self.cache.clear()
             self.prog = prog
@@ -106,8 +105,14 @@ class FastKernel:
             return ret
         if entry is None:
             return self.bound(*args)
-        t_kernel, ckd, setters = entry
-        ctx = t_kernel.make_launch_context()
+        # One launch context per signature, kept: making one costs about 2 us, and setting an array argument
+        # about 10 us (`v.ctypes.data` 5 of them), so an array already set in it is not set again when the same
+        # array object (of the same shape) comes back: a numpy array's buffer never moves while it lives, and
+        # `held` keeps it alive. Scalars are set every call.
+        t_kernel, ckd, setters, held = entry
+        ctx, arrays = held
+        if ctx is None:
+            ctx = held[0] = t_kernel.make_launch_context()
         for kind, idx, pos in setters:
             v = args[pos]
             if kind == "f":
@@ -117,11 +122,27 @@ class FastKernel:
             elif kind == "u":
                 ctx.set_arg_uint(idx, int(v))
             else:
+                last = arrays.get(pos)
+                if last is not None and last[0] is v and last[1] == v.shape:
+                    continue
                 if not v.flags.c_contiguous:
                     return self.bound(*args)
                 ctx.set_arg_external_array_with_shape(idx, int(v.ctypes.data), v.nbytes, v.shape, 0)
+                arrays[pos] = (v, v.shape)
         prog.launch_kernel(ckd, ctx)
         return None
+
+
+_get_runtime = None
+
+
+def _runtime():
+    """Taichi's runtime (``taichi.lang.impl.get_runtime()``), imported once."""
+    global _get_runtime
+    if _get_runtime is None:
+        from taichi.lang import impl
+        _get_runtime = impl.get_runtime
+    return _get_runtime()
 
 
 def fast(bound) -> FastKernel:

@@ -46,6 +46,14 @@ RB_F, RB_T, RB_POS, RB_R, RB_VMAX, RB_NAN, RB_ESC, RB_FIRST, RB_NACT, RB_N = 0, 
 TU_N = 14
 
 
+class ToolOutsideGridError(ValueError):
+    """set_tool_state: a tool lies outside the soil grid; ``envs`` names the environments (nothing was changed)."""
+
+    def __init__(self, msg: str, envs: list[int]):
+        super().__init__(msg)
+        self.envs = envs
+
+
 class SoilSimulationError(RuntimeError):
     """The soil state became invalid (NaN/inf or particles left the domain). The message
     names the environment(s), the particle count and where; ``env`` holds the first one."""
@@ -487,6 +495,7 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
         self._tool_bounds = (self.origin + (PAD - 1) * self.dx - self._tool_r,
                              self.origin + np.array([self.NX, self.NY, self.NZ]) * self.dx - (PAD - 1) * self.dx
                              + self._tool_r)
+        self._tool_bounds_lo, self._tool_bounds_hi = (b.tolist() for b in self._tool_bounds)  # for set_tool_state
         self.tool_geometry = tool
 
     @property
@@ -499,23 +508,30 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
     def tool_fits(self, pos) -> np.ndarray:
         """(k,) bool: whether tool reference points `pos` (k, 3) lie where `set_tool_state` accepts them (every
         part of the tool inside the grid's padded interior). Requires set_tool_geometry."""
-        if self.tool_geometry is None:
+        d = self.__dict__  # see set_tool_state
+        if d["tool_geometry"] is None:
             raise RuntimeError("tool_fits: call set_tool_geometry first")
         p = np.reshape(np.asarray(pos, np.float64), (-1, 3))
-        lo, hi = self._tool_bounds
+        lo, hi = d["_tool_bounds"]
         return ~((p < lo) | (p > hi)).any(axis=1)
 
     def set_tool_state(self, pos, quat, lin_vel=None, ang_vel=None, env: int | None = None) -> None:
         """Tool pose (position m, quaternion xyzw) and world-frame linear (m/s) and angular
         (rad/s) velocity; arrays (E, ...) for all envs, or single values with env=i. Within a
         step the pose is advanced kinematically with these velocities every substep. The tool
-        must lie inside the soil domain's grid."""
-        if self.tool_geometry is None:
+        must lie inside the soil domain's grid (else ToolOutsideGridError, a ValueError, naming
+        the env; nothing is changed)."""
+        # This runs every physics step: attributes are read from the instance dict (each read through a
+        # ti.data_oriented object's __getattribute__ costs about 1-2 us) and numpy calls are few (their
+        # per-call cost dominated it: 150 us of checks around a 64 us upload, measured 18 Dec).
+        d = self.__dict__
+        if d["tool_geometry"] is None:
             raise RuntimeError("set_tool_state: call set_tool_geometry first")
-        envs = self._envs(env)
+        E = d["E"]
+        envs = range(E) if env is None else [self._check_env(env)]
         k = len(envs)
-        # one (k, 13) array and one test of each kind: this runs every physics step (numpy's per-call cost
-        # dominated it: 150 us of checks around a 64 us upload, measured 18 Dec)
+        # one (k, 13) array, then the tests and the quaternion's normalisation in plain Python on its rows (a
+        # numpy call costs 4-12 us on arrays this small; the same float64 operations in the same order)
         st = np.zeros((k, 13))
         st[:, 0:3] = np.reshape(pos, (k, 3))
         st[:, 3:7] = np.reshape(quat, (k, 4))
@@ -523,31 +539,43 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
             st[:, 7:10] = np.reshape(lin_vel, (k, 3))
         if ang_vel is not None:
             st[:, 10:13] = np.reshape(ang_vel, (k, 3))
-        if not np.isfinite(st).all():
-            for name, sl in (("pos", slice(0, 3)), ("quat", slice(3, 7)), ("lin_vel", slice(7, 10)),
-                             ("ang_vel", slice(10, 13))):
-                if not np.isfinite(st[:, sl]).all():
-                    raise ValueError(f"set_tool_state: '{name}' has NaN/inf")
-        qn = np.linalg.norm(st[:, 3:7], axis=1)
-        if qn.min() < 1e-9:
+        rows = st.tolist()
+        isfinite = math.isfinite
+        for r in rows:
+            if not all(map(isfinite, r)):
+                for name, sl in (("pos", slice(0, 3)), ("quat", slice(3, 7)), ("lin_vel", slice(7, 10)),
+                                 ("ang_vel", slice(10, 13))):
+                    if not all(map(isfinite, r[sl])):
+                        raise ValueError(f"set_tool_state: '{name}' has NaN/inf")
+        qns = [math.sqrt(r[3] * r[3] + r[4] * r[4] + r[5] * r[5] + r[6] * r[6]) for r in rows]
+        if min(qns) < 1e-9:
             raise ValueError("set_tool_state: zero quaternion")
-        st[:, 3:7] /= qn[:, None]
-        lo, hi = self._tool_bounds
-        p = st[:, 0:3]
-        out = ((p < lo) | (p > hi)).any(axis=1)
-        if out.any():
-            i = int(np.argmax(out))
-            raise ValueError(f"set_tool_state: the tool of env {envs[i]} at {p[i].round(3).tolist()} lies outside the "
-                             f"soil grid ({lo.round(2).tolist()} .. {hi.round(2).tolist()})")
-        h = self._tool_host
-        if k == self.E:
+        lo, hi = d["_tool_bounds"]
+        lx, ly, lz = d["_tool_bounds_lo"]
+        hx, hy, hz = d["_tool_bounds_hi"]
+        out = []
+        for i, (r, qn) in enumerate(zip(rows, qns)):
+            r[3] /= qn
+            r[4] /= qn
+            r[5] /= qn
+            r[6] /= qn
+            if r[0] < lx or r[0] > hx or r[1] < ly or r[1] > hy or r[2] < lz or r[2] > hz:
+                out.append(i)
+        if out:
+            i = out[0]
+            raise ToolOutsideGridError(
+                f"set_tool_state: the tool of env {envs[i]} at {np.round(rows[i][0:3], 3).tolist()} lies outside the "
+                f"soil grid ({lo.round(2).tolist()} .. {hi.round(2).tolist()})", envs=[envs[j] for j in out])
+        st = rows
+        h = d["_tool_host"]
+        if k == E:
             h[:, 0:13] = st
             h[:, 13] = 1.0
         else:
             h[envs, 0:13] = st
             h[envs, 13] = 1.0
-        self._vt = None
-        self._fk_tool_upload(h)
+        d["_vt"] = None
+        d["_fk_tool_upload"](h)
 
     @ti.kernel
     def k_tool_upload(self, h: ti.types.ndarray()):
@@ -578,21 +606,29 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
 
     # ================================================================= host API: stepping
     def _tool_speed(self) -> float:
-        """The fastest enabled tool's |v| + |omega| r (m/s), cached until the tool state changes."""
-        if self._vt is None:
-            on = self._tool_host[:, 13] > 0
+        """The fastest enabled tool's |v| + |omega| r (m/s), cached until the tool state changes. In float64 from
+        the uploaded (float32) state; plain Python arithmetic: the same operations in the same order as numpy's
+        norm, at a tenth of its per-call cost."""
+        d = self.__dict__
+        vt = d["_vt"]
+        if vt is None:
             vt = 0.0
-            if on.any():
-                h = self._tool_host[on].astype(np.float64)
-                vt = float(np.max(np.linalg.norm(h[:, 7:10], axis=1) + np.linalg.norm(h[:, 10:13], axis=1) * self._tool_r))
-            self._vt = vt
-        return self._vt
+            r = d["_tool_r"]
+            for row in d["_tool_host"].tolist():
+                if row[13] > 0:
+                    v = (math.sqrt(row[7] * row[7] + row[8] * row[8] + row[9] * row[9])
+                         + math.sqrt(row[10] * row[10] + row[11] * row[11] + row[12] * row[12]) * r)
+                    vt = v if v > vt else vt
+            d["_vt"] = vt
+        return vt
 
     def stable_dt(self, extra_speed: float = 0.0) -> float:
         """CFL substep: cfl*dx/(c_p + |v|max(grid, last step) + tool speed + extra_speed),
         capped by resolution.max_dt (environments share it: the largest speeds decide)."""
-        speed = float(self._cp.max()) + float(self._vmax.max()) + self._tool_speed() + extra_speed
-        return min(self.cfg.resolution.cfl * self.dx / speed, self.cfg.resolution.max_dt)
+        d = self.__dict__
+        res = d["cfg"].resolution
+        speed = max(d["_cp"].tolist()) + float(d["_vmax"].max()) + self._tool_speed() + extra_speed  # c_p: never NaN
+        return min(res.cfl * d["dx"] / speed, res.max_dt)
 
     def step(self, duration: float, damping: float = 0.0) -> StepResult:
         """Advance every environment by `duration` seconds (CFL substeps; the substep count is
@@ -608,23 +644,25 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
             raise ValueError(f"step: duration must be a finite number > 0, got {duration!r}")
         if not (math.isfinite(damping) and damping >= 0):
             raise ValueError(f"step: damping must be >= 0, got {damping}")
+        # locals and the instance dict: every attribute read of a ti.data_oriented instance goes through
+        # Taichi's Python __getattribute__ (1-2 us each; this runs every physics step)
+        d = self.__dict__
         # the grid speed may grow by up to g*duration within the step
-        dt_c = self.stable_dt(self.gravity * duration)
-        if self.cfg.resolution.substep_schedule == "carry" and duration >= dt_c:
+        dt_c = self.stable_dt(d["gravity"] * duration)
+        lead = d["_lead"]
+        if d["cfg"].resolution.substep_schedule == "carry" and duration >= dt_c:
             # CFL substeps; the soil's clock leads the caller's by self._lead, |lead| <= dt/2
-            target = duration - self._lead
+            target = duration - lead
             n = max(1, int(math.floor(target / dt_c + 0.5)))
             dt = dt_c
-            self._lead = n * dt - target
+            d["_lead"] = n * dt - target
         else:
             n = max(1, int(math.ceil(duration / dt_c - 1e-9)))
             dt = duration / n
         # the step's impulses and grid speed start at zero (reset by the last step's k_readback)
-        zone_on = 1 if self.sleep_on else 0
-        # locals: every attribute read of a ti.data_oriented instance goes through Taichi's Python
-        # __getattribute__ (about a microsecond each)
-        p2g, substep, zone_update = self._fk_p2g, self._fk_substep, self._fk_zone_update
-        count, stamp, every = self._substep_count, self._stamp, self.check_every
+        zone_on = 1 if d["sleep_on"] else 0
+        p2g, substep, zone_update = d["_fk_p2g"], d["_fk_substep"], d["_fk_zone_update"]
+        count, stamp, every = d["_substep_count"], d["_stamp"], d["check_every"]
         try:
             for k in range(n):
                 count += 1
@@ -641,15 +679,17 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
                     if k < n - 1:
                         p2g(dt, stamp + 1)
         finally:
-            self._substep_count, self._stamp = count, stamp
-        self._fk_readback(self._rb)
-        self.time += duration
-        self._vmax = self._rb[:, RB_VMAX].copy()
-        self._check_errors()
+            d["_substep_count"], d["_stamp"] = count, stamp
+        rb = d["_rb"]
+        d["_fk_readback"](rb)
+        d["time"] += duration
+        d["_vmax"] = rb[:, RB_VMAX].copy()
+        if rb[:, RB_NAN:RB_ESC + 1].any():  # NaN or escaped particles: raise, naming them
+            self._check_errors()
         # mean reaction over the soil's own interval (n dt; = duration up to the carried lead)
-        f = self._rb[:, RB_F:RB_F + 3] / (n * dt)
-        t = self._rb[:, RB_T:RB_T + 3] / (n * dt)
-        return StepResult(force=f.copy(), torque=t.copy(), substeps=n, dt=dt)
+        f = rb[:, RB_F:RB_F + 3] / (n * dt)
+        t = rb[:, RB_T:RB_T + 3] / (n * dt)
+        return StepResult(force=f, torque=t, substeps=n, dt=dt)
 
     @ti.kernel
     def k_readback(self, rb: ti.types.ndarray()):

@@ -553,11 +553,17 @@ class Loader:
 
     def bucket_velocity(self):
         """(linear velocity of the bucket link frame origin, angular velocity), world frame."""
+        return self.bucket_state()[2:]
+
+    def bucket_state(self):
+        """`bucket_pose()` and `bucket_velocity()` from one PyBullet query: (position, quaternion xyzw, linear
+        velocity of the link frame origin, angular velocity), world frame (the coupling's per-physics-step read)."""
         ls = self.bc.getLinkState(self.body, self.j_bucket, computeLinkVelocity=1, computeForwardKinematics=1)
         (vx, vy, vz), (wx, wy, wz) = ls[6], ls[7]
         rx, ry, rz = (a - b for a, b in zip(ls[4], ls[0]))  # from the CoM to the link frame origin
         # v_com + w x r, written out (np.cross costs ~20 us a call, and this runs every physics step)
-        return (np.array([vx + (wy * rz - wz * ry), vy + (wz * rx - wx * rz), vz + (wx * ry - wy * rx)]),
+        return (np.array(ls[4]), np.array(ls[5]),
+                np.array([vx + (wy * rz - wz * ry), vy + (wz * rx - wx * rz), vz + (wx * ry - wy * rx)]),
                 np.array([wx, wy, wz]))
 
     def bucket_geometry(self) -> ToolGeometry:

@@ -65,6 +65,22 @@ def test_direct_launch_equals_the_normal_call_for_each_argument_kind(solver):
     assert rb[0, 0] == toy.b.to_numpy()[0, 0]
 
 
+def test_a_kept_launch_context_follows_the_array_objects(solver):
+    """The direct path keeps one launch context per signature and sets an array argument again only when another
+    array object comes: two arrays passed in turn each get the kernel's writes, as with the normal call."""
+    toy = _Toy()
+    runs = []
+    for call in (toy.k, fast(toy.k)):
+        toy.b.fill(0)
+        a, b = np.zeros((2, 3)), np.ones((2, 3))
+        for i in range(6):
+            call(0.25, i, a if i % 3 else b, True)
+        runs.append((toy.b.to_numpy(), a, b))
+    for x, y in zip(*runs):
+        assert np.array_equal(x, y)
+    assert runs[1][1][0, 0] != 0 and runs[1][2][0, 0] != 1  # both arrays were written
+
+
 def test_kernels_with_a_return_value_use_the_normal_call(solver):
     toy = _Toy()
     toy.b.fill(2.0)
