@@ -28,7 +28,11 @@ WORKER_ENV = {"LHD_TI_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": 
 
 #: a Ray started here (--ray without an address) on a busy machine: the raylet waits up to 15 s by default for its
 #: dashboard agent (a Python process) to start, and a loaded 2-core machine takes longer (measured: 60 s to start)
-SLOW_MACHINE_ENV = {"RAY_agent_register_timeout_ms": "180000"}
+#: A Ray started here: a longer agent timeout (slow machines), and its workers at the driver's priority. Ray starts its
+#: worker processes at nice 15 by default, so beside any nice-0 job (a training run) they got almost no CPU: a
+#: 2-loading `lhd eval --ray` beside two one-thread jobs made no progress in 15 minutes (its worker at 6.7 % of a
+#: core, 18 Dec). An environment value set by the user wins.
+SLOW_MACHINE_ENV = {"RAY_agent_register_timeout_ms": "180000", "RAY_worker_niceness": "0"}
 
 
 class RayUnavailable(RuntimeError):
