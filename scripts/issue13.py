@@ -44,7 +44,15 @@ LHD = [sys.executable, "-m", "lhd_taichi.cli"]
 FRACTIONS = (0.56, 0.74, 0.87, 1.0)
 VALIDATION = ["--loadings", "40", "--seed", "777", "--no-progress"]
 ENV = {"LHD_TI_THREADS": "1", "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg",
-       "TI_OFFLINE_CACHE_FILE_PATH": str(ROOT / ".cache" / "taichi")}
+       "TI_OFFLINE_CACHE_FILE_PATH": str(ROOT / ".cache" / "taichi"),
+       # Ray's workers at nice 0 (its default 15 starves them beside the other lane; the world's hrl/distributed.py
+       # predates main's fix)
+       "RAY_worker_niceness": "0"}
+#: Lane 1's evaluations (A's choice and protocol) run their pile sequences in two Ray workers: records equal to the
+#: serial executor's bit for bit (docs/ray.md; checked again 18 Dec on 2 loadings of A's snapshot with its MPA),
+#: resumed by sequence. While lane 2 runs they share the cores three ways; once it is done they have both, so A's
+#: protocol, the critical path, does not stay on one core.
+RAY = ["--ray", "--ray-workers", "2"]
 #: Every row of the table runs on one world: the soil, vehicle and coupling code of this commit (B's and C's
 #: training and protocols, A2, A and the ALCs' protocols). The steps run from a git worktree of it beside the
 #: checkout (its runs/ and .cache/ are links to the checkout's), so the checkout's code can move on meanwhile.
@@ -175,7 +183,7 @@ def mean_mass(eval_dir: Path) -> tuple[float, float, int]:
     return float(m.mean()), float(t.mean()), len(recs)
 
 
-def choose(name: str, run_dir: str, mpa: bool = False) -> dict:
+def choose(name: str, run_dir: str, mpa: bool = False, extra: tuple = ()) -> dict:
     """Evaluate the candidate snapshots on the validation loadings and record the one of highest mean mass."""
     chosen = _chosen()
     if name in chosen:
@@ -183,7 +191,7 @@ def choose(name: str, run_dir: str, mpa: bool = False) -> dict:
     cands = {}
     for n in snapshots(run_dir):
         out = f"runs/val40/{name}_L{n}"
-        run(f"val_{name}_L{n}", ["eval", "configs/eval.yaml", *ma_spec(run_dir, n), *positions(run_dir, n, mpa),
+        run(f"val_{name}_L{n}", ["eval", "configs/eval.yaml", *ma_spec(run_dir, n), *positions(run_dir, n, mpa), *extra,
                                  *VALIDATION, "--out", out])
         mass, tps, k = mean_mass(ROOT / out)
         cands[n] = {"mass_t": round(mass, 4), "t_per_s": round(tps, 4), "loadings": k, "dir": out}
@@ -199,8 +207,8 @@ def choose(name: str, run_dir: str, mpa: bool = False) -> dict:
     return rec
 
 
-def protocol(name: str, ma: str, pos: str) -> tuple[str, list[str]]:
-    return f"protocol_{name}", ["eval", "configs/eval.yaml", "--ma", ma, "--positions", pos, "--no-progress",
+def protocol(name: str, ma: str, pos: str, extra: tuple = ()) -> tuple[str, list[str]]:
+    return f"protocol_{name}", ["eval", "configs/eval.yaml", "--ma", ma, "--positions", pos, "--no-progress", *extra,
                                 "--out", f"runs/table/{name}"]
 
 
@@ -222,8 +230,8 @@ def take_shared() -> None:
 def lane1() -> None:
     run_training("configs/repro_A2.yaml")
     run_training("configs/repro_A.yaml")
-    a = choose("A", "runs/repro_A", mpa=True)
-    run(*protocol("A", a["ma"], a["positions"]))
+    a = choose("A", "runs/repro_A", mpa=True, extra=tuple(RAY))
+    run(*protocol("A", a["ma"], a["positions"], extra=tuple(RAY)))
     take_shared()
 
 
