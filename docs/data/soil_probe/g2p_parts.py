@@ -25,7 +25,6 @@ saved = [f.to_numpy() for f in fields]
 def restore():
     for f, a in zip(fields, saved): f.from_numpy(a)
 sgs = ti.Matrix.field(3, 3, ti.f32, shape=P); vs = ti.Vector.field(3, ti.f32, shape=P); Cs = ti.Matrix.field(3, 3, ti.f32, shape=P)
-ny = ti.field(ti.i32, shape=())
 
 @ti.kernel
 def k_g2p(dt: ti.f32):
@@ -57,16 +56,6 @@ def k_stress_real(dt: ti.f32):
         p = s.alist[0, k]
         sgs[p] = update_stress(s.sig[0, p], Cs[p], dt, s.lam[0], s.mu[0], s.model[0], s.sinphi[0], s.sinpsi[0],
                                s.coh[0], s.tcut[0])
-
-@ti.kernel
-def k_yield_count(dt: ti.f32) -> ti.i32:
-    c = 0
-    ti.loop_config(serialize=True)
-    for k in range(s.n_act[0]):
-        p = s.alist[0, k]
-        sg = sgs[p]
-        c += 0 if (sg - s.sig[0, p]).norm() < 0 else 1
-    return c
 
 dt = 0.003745
 def timeit(name, k, reps=40, rest=False):
