@@ -461,7 +461,7 @@ def report(out: Path) -> Path:
     (vw, vc, vn), (pw, pc, pn) = total("validation"), total("protocols")
     md += ["", f"Evaluation cost so far: validation {vw:.2f} h of wall time, {vc:.2f} CPU-h measured ({vn} sequences "
            f"logged before CPU time was recorded); protocols {pw:.2f} h of wall time, {pc:.2f} CPU-h measured ({pn} "
-           "sequences without). Each evaluation runs on one core.", ""]
+           "sequences without). Each sequence runs on one core (A's choice and protocol: two sequences at a time on two Ray workers); CPU-h are the sequences' own.", ""]
     md += _settle_fix_check()
     if curves:
         md += ["![training curves](training_curves.png)", ""]
