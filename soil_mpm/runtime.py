@@ -88,20 +88,19 @@ def init(arch: str | None = None, threads: int | None = None, seed: int | None =
 
 
 def _serial_loops(arch: str, threads: int) -> bool:
-    """Whether the solvers' kernels run their loops on the calling thread (``ti.loop_config(serialize=True)``).
+    """Whether the solvers' kernels run their loops on the calling thread (``ti.loop_config(serialize=True)``): opt-in,
+    ``LHD_TI_SERIAL_LOOPS=1``, for one-thread CPU processes.
 
-    On the CPU Taichi's launching thread runs no parallel loop itself: it hands each one to the
-    thread pool and sleeps until the pool is done, even with one pool thread, so a one-thread run
-    pays two thread switches per parallel loop, and on a busy machine each wake-up can wait for a
-    core (docs/soil_mpm.md, "Speed design"). With one thread the loops are therefore serialised:
-    the same iterations in the same order on the caller's thread. ``LHD_TI_SERIAL_LOOPS`` (0 or 1)
-    overrides the choice."""
-    env = os.environ.get("LHD_TI_SERIAL_LOOPS")
-    if env is not None:
-        if env not in ("0", "1"):
-            raise RuntimeConfigError(f"soil_mpm.runtime.init: LHD_TI_SERIAL_LOOPS must be 0 or 1, got {env!r}")
-        return env == "1"
-    return arch == "cpu" and threads == 1
+    On the CPU Taichi's launching thread runs no parallel loop itself: it hands each one to the thread pool and sleeps
+    until the pool is done, even with one pool thread, so a one-thread run pays two thread switches per parallel
+    loop; serialised, it saves about 3 % of a loading's CPU (docs/soil_mpm.md, "Speed design"). It is off by default
+    because serial code is compiled separately and rounds a few operations differently: a one-thread run would no
+    longer give the bits of a multi-thread one (`lhd eval --ray`'s one-thread workers against the in-process
+    executor, tests/hrl/test_ray.py). It applies only with one CPU thread."""
+    env = os.environ.get("LHD_TI_SERIAL_LOOPS", "0")
+    if env not in ("0", "1"):
+        raise RuntimeConfigError(f"soil_mpm.runtime.init: LHD_TI_SERIAL_LOOPS must be 0 or 1, got {env!r}")
+    return env == "1" and arch == "cpu" and threads == 1
 
 
 def settings() -> dict | None:

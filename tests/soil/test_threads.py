@@ -3,9 +3,9 @@ summation order, docs/soil_mpm.md "Speed design"): a dig through the active zone
 thread and in another with two gives the same particles, stresses and tool forces to the bit. Taichi takes its
 thread count once per process, hence the subprocesses.
 
-One-thread runs serialise the kernels' loops by default (`soil_mpm.runtime._serial_loops`): the same iterations
-in the same order, but compiled as serial code, so LLVM may round a few operations differently; the dig then
-agrees with the parallel schedule's to rounding, and is itself reproducible."""
+With `LHD_TI_SERIAL_LOOPS=1` a one-thread run serialises the kernels' loops (`soil_mpm.runtime._serial_loops`):
+the same iterations in the same order, but compiled as serial code, so LLVM may round a few operations
+differently; the dig then agrees with the parallel schedule's to rounding, and is itself reproducible."""
 import os
 import subprocess
 import sys
