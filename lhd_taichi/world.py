@@ -372,8 +372,10 @@ class CoupledWorld:
                             pos[i], quat[i] = veh.bucket_pose()
                     try:  # nothing is set if a tool lies outside the grid
                         self.soil.set_tool_state(pos, quat, lv, av)
-                    except ToolOutsideGridError:
-                        self._tool_outside_grid(pos, quat, lv, av, self.soil.tool_fits(pos))
+                    except ToolOutsideGridError as e:  # it names the envs whose tool lies outside
+                        fits = np.ones(self.n_envs, dtype=bool)
+                        fits[e.envs] = False
+                        self._tool_outside_grid(pos, quat, lv, av, fits)
                 try:
                     with prof("soil"):
                         res = self.soil.step(cfg.physics_dt)
