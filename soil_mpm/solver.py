@@ -37,7 +37,7 @@ from .boundary import BoundaryMixin
 from .config import SoilConfig, load_soil_config
 from .constitutive import MODEL_DP, MODEL_MC
 from .transfers import TransferMixin
-from .zone import ACTIVE, ASLEEP, FAILED, MASS_SCALE, WANT_SLEEP, ZoneMixin
+from .zone import ACTIVE, ASLEEP, BLOCK, EMPTY, FAILED, MASS_SCALE, WANT_SLEEP, ZoneMixin
 
 PAD = 3  # grid cells beyond the domain on every side
 # packed readback per env: force(3) torque(3) tool pos(3) tool R(9) vmax n_nan n_esc first n_act
@@ -174,6 +174,11 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
         self.nmax_act = ti.field(ti.i32, shape=())
         self.changed = ti.field(ti.i32, shape=E)
         self.full_check = ti.field(ti.i32, shape=E)  # terrain edited: check its balance everywhere once
+        # the activation scan's bounding boxes of the terrain, per block of BLOCK particles, and the zone's world box
+        self.blo = ti.Vector.field(3, ti.f32, shape=(E, (P + BLOCK - 1) // BLOCK))
+        self.bhi = ti.Vector.field(3, ti.f32, shape=(E, (P + BLOCK - 1) // BLOCK))
+        self.zlo = ti.Vector.field(3, ti.f32, shape=E)
+        self.zhi = ti.Vector.field(3, ti.f32, shape=E)
         # --- grid: K private (momentum x, y, z, mass) copies for the P2G partitions
         self.g4 = ti.Vector.field(4, ti.f32, shape=(self.K,) + G3)
         self.gv = ti.Vector.field(3, ti.f32, shape=G3)
@@ -418,6 +423,8 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
                   self.tool_on):
             f.fill(0)
         self.J.fill(1.0)
+        self.blo.fill(EMPTY)
+        self.bhi.fill(-EMPTY)
         self.err_first.fill(2 ** 30)
         self._tool_host[:, 13] = 0.0
         self._vt = None

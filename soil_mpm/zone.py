@@ -28,6 +28,8 @@ from .boundary import in_box
 
 ACTIVE, WANT_SLEEP, ASLEEP, FAILED = 0, 1, 2, 3
 MASS_SCALE = float(2 ** 24)   # fixed-point units per kg on the static grid
+BLOCK = 64                    # particles (in particle order) per bounding box of the activation scan
+EMPTY = 1e30                  # an empty block's box: lo = EMPTY, hi = -EMPTY (meets nothing)
 FORCE_SCALE = float(2 ** 16)  # fixed-point units per N
 
 
@@ -58,6 +60,46 @@ class ZoneMixin:
                 ti.atomic_add(self.sf[e, I][a], sign * to_fixed(ff[a], FORCE_SCALE))
 
     @ti.func
+    def _block_grow(self, e, p):
+        """Grow particle p's block box to hold it (the box of the block's terrain; it only grows between
+        terrain rebuilds, so it may also hold particles that woke since: a superset, which is all the scan needs)."""
+        b = p // BLOCK
+        for a in ti.static(range(3)):
+            ti.atomic_min(self.blo[e, b][a], self.x[e, p][a])
+            ti.atomic_max(self.bhi[e, b][a], self.x[e, p][a])
+
+    @ti.func
+    def _block_may_wake(self, e, b):
+        """1 unless no terrain particle of block b can pass the activation test: its box misses both the
+        zone's world box (zlo, zhi) and the columns next to the check substep's visited ones (cbox)."""
+        lo, hi = self.blo[e, b], self.bhi[e, b]
+        r = 0
+        if lo[0] <= hi[0]:
+            if self.tool_on[e] and in_box(lo, ti.Vector([-EMPTY, -EMPTY, -EMPTY]), self.zhi[e]) \
+                    and in_box(hi, self.zlo[e], ti.Vector([EMPTY, EMPTY, EMPTY])):
+                r = 1
+            if r == 0:  # the particle test's column index, at the box's corners (a monotone map)
+                o = ti.Vector([self.ox, self.oy, self.oz])
+                il = ti.cast((lo - o) * self.inv_dx, ti.i32)
+                ih = ti.cast((hi - o) * self.inv_dx, ti.i32)
+                if (ih[0] + 1 >= self.cbox[e, 0] and il[0] <= self.cbox[e, 1] and ih[1] + 1 >= self.cbox[e, 2]
+                        and il[1] <= self.cbox[e, 3]):
+                    r = 1
+        return r
+
+    @ti.func
+    def _zone_world_box(self, e):
+        """The zone's (tool-frame box grown by the margin) bounding box in the world frame, padded by 1 mm
+        for the f32 rounding of the particle test."""
+        c = 0.5 * (self.t_llo[e] + self.t_lhi[e])
+        h = 0.5 * (self.t_lhi[e] - self.t_llo[e]) + self.zone_margin
+        R = self.tR[e]
+        wc = self.tpos[e] + R @ c
+        wh = ti.abs(R) @ h + 1e-3
+        self.zlo[e] = wc - wh
+        self.zhi[e] = wc + wh
+
+    @ti.func
     def _zone_box(self, e):
         return self.t_lo[e] - self.zone_margin, self.t_hi[e] + self.zone_margin
 
@@ -66,6 +108,32 @@ class ZoneMixin:
         """1 if xp lies in env e's zone: the tool's own (tool-frame) bounding box grown by the margin."""
         q = self.tR[e].transpose() @ (xp - self.tpos[e])
         return in_box(q, self.t_llo[e] - self.zone_margin, self.t_lhi[e] + self.zone_margin)
+
+    @ti.func
+    def _try_wake(self, e, p, zone_on, stamp):
+        """Activate terrain particle p if it lies in the zone (or the zone is off) or next to an unbalanced node."""
+        xp = self.x[e, p]
+        wake = 0
+        if zone_on == 0:
+            wake = 1
+        elif self.tool_on[e]:
+            wake = self._in_zone(e, xp)
+        if wake == 0:
+            Ib = ti.cast((xp - ti.Vector([self.ox, self.oy, self.oz])) * self.inv_dx, ti.i32)
+            near = 0
+            if (Ib[0] + 1 >= self.cbox[e, 0] and Ib[0] <= self.cbox[e, 1] and Ib[1] + 1 >= self.cbox[e, 2]
+                    and Ib[1] <= self.cbox[e, 3]):
+                near = 1
+            for a, b in ti.static(ti.ndrange(2, 2)):
+                if near and self.chit[e, Ib[0] + a, Ib[1] + b] >= 2 * stamp:
+                    for c in ti.static(range(2)):
+                        if self.gwake[e, Ib + ti.Vector([a, b, c])]:
+                            wake = 1
+        if wake:
+            self._static_add(e, p, -1)
+            self.state[e, p] = ACTIVE
+            self.calm[e, p] = 0.0
+            self.changed[e] = 1
 
     @ti.kernel
     def k_zone_update(self, zone_on: ti.i32, stamp: ti.i32):
@@ -81,34 +149,27 @@ class ZoneMixin:
                     self.C[e, p] = ti.Matrix.zero(ti.f32, 3, 3)
                     self.state[e, p] = ASLEEP
                     self._static_add(e, p, 1)
+                    self._block_grow(e, p)
                     self.changed[e] = 1
-        # activation (terrain): a cheap test per terrain particle, O(pile) every check_every
-        # substeps; the per-substep loops never visit the terrain
+        # activation (terrain): a cheap test per terrain particle of each block whose box may meet the zone or
+        # the unbalanced columns; O(pile / BLOCK) + O(blocks near the tool) every check_every substeps. The
+        # per-substep loops never visit the terrain.
+        ti.loop_config(serialize=True)
+        for e in range(self.E):
+            self._zone_world_box(e)
         ti.loop_config(serialize=self.serial)
-        for e, p in ti.ndrange(self.E, self.nmax_part[None]):
-            if p < self.n_part[e] and self.state[e, p] == ASLEEP:
-                xp = self.x[e, p]
-                wake = 0
+        for e, b in ti.ndrange(self.E, (self.nmax_part[None] + BLOCK - 1) // BLOCK):
+            p0 = b * BLOCK
+            scan = 0
+            if p0 < self.n_part[e]:
                 if zone_on == 0:
-                    wake = 1
-                elif self.tool_on[e]:
-                    wake = self._in_zone(e, xp)
-                if wake == 0:
-                    Ib = ti.cast((xp - ti.Vector([self.ox, self.oy, self.oz])) * self.inv_dx, ti.i32)
-                    near = 0
-                    if (Ib[0] + 1 >= self.cbox[e, 0] and Ib[0] <= self.cbox[e, 1] and Ib[1] + 1 >= self.cbox[e, 2]
-                            and Ib[1] <= self.cbox[e, 3]):
-                        near = 1
-                    for a, b in ti.static(ti.ndrange(2, 2)):
-                        if near and self.chit[e, Ib[0] + a, Ib[1] + b] >= 2 * stamp:
-                            for c in ti.static(range(2)):
-                                if self.gwake[e, Ib + ti.Vector([a, b, c])]:
-                                    wake = 1
-                if wake:
-                    self._static_add(e, p, -1)
-                    self.state[e, p] = ACTIVE
-                    self.calm[e, p] = 0.0
-                    self.changed[e] = 1
+                    scan = 1
+                else:
+                    scan = self._block_may_wake(e, b)
+            if scan:
+                for p in range(p0, ti.min(p0 + BLOCK, self.n_part[e])):
+                    if self.state[e, p] == ASLEEP:
+                        self._try_wake(e, p, zone_on, stamp)
         ti.loop_config(serialize=True)
         for e in range(self.E):
             self.full_check[e] = 0
@@ -140,9 +201,13 @@ class ZoneMixin:
         for i, j, k in ti.ndrange(self.NX, self.NY, self.NZ):
             self.sm[e, i, j, k] = 0
             self.sf[e, i, j, k] = ti.Vector([0, 0, 0], ti.i64)
+        for b in range(self.blo.shape[1]):
+            self.blo[e, b] = ti.Vector([EMPTY, EMPTY, EMPTY])
+            self.bhi[e, b] = ti.Vector([-EMPTY, -EMPTY, -EMPTY])
         for p in range(self.n_part[e]):
             if self.state[e, p] == ASLEEP:
                 self._static_add(e, p, 1)
+                self._block_grow(e, p)
         self.changed[e] = 1
         self.full_check[e] = 1
         self._f_compact()

@@ -63,7 +63,7 @@ def test_the_lanes_share_the_independent_protocols(tmp_path, monkeypatch):
     m = _module(tmp_path, monkeypatch)
     ran = []
     monkeypatch.setattr(m, "run", lambda name, args: ran.append(name))
-    monkeypatch.setattr(m, "choose", lambda name, run_dir, mpa=False: {"ma": f"sac:{run_dir}/x.pt",
+    monkeypatch.setattr(m, "choose", lambda name, run_dir, mpa=False, extra=(): {"ma": f"sac:{run_dir}/x.pt",
                                                                        "positions": "random"})
     m.lane1()
     assert ran == ["train_repro_A2", "train_repro_A", "protocol_A", "protocol_alc_tuned_random",

@@ -128,3 +128,43 @@ def test_zone_smaller_than_a_cell_and_tool_outside_the_grid_are_named(fresh):
     s.set_tool_geometry(make_plate([0, 0, 0], [0.3, 0.3, 0.05]))
     with pytest.raises(ValueError, match="outside the soil grid"):
         s.set_tool_state([40.0, 0.0, 0.5], [0, 0, 0, 1], env=0)
+
+
+def test_the_activation_scan_skips_no_terrain_in_the_zone(fresh, block):
+    """The activation scan tests only the blocks of particles whose bounding box meets the zone's world box:
+    through a dig with a tilted bucket (its zone is not axis-aligned), every terrain particle stays inside its
+    block's box, the zone's world box holds the zone, and after every step no terrain is left well inside the zone
+    (the scan missed nothing)."""
+    from scipy.spatial.transform import Rotation
+    from soil_mpm.zone import BLOCK
+    s = fresh
+    _settled_bed(s, block)
+    s.set_tool_geometry(make_bucket(width=1.2, depth=0.8, height=0.6, thickness=0.05))
+    q = Rotation.from_euler("yz", [25.0, 20.0], degrees=True).as_quat()
+    s.set_tool_state([1.8, 0.0, 0.3], q, [1.2, 0.0, 0.0], env=0)  # placed in the bed
+    inside_seen, checks, last_zlo = 0, 0, s.zlo.to_numpy()[0]
+    for _ in range(30):
+        s.step(1.0 / 128)
+        d = s.export(0)
+        x, st = d["x"], d["state"]
+        terrain = st == ASLEEP
+        b = np.arange(len(x)) // BLOCK
+        lo, hi = s.blo.to_numpy()[0][b], s.bhi.to_numpy()[0][b]
+        assert np.all((x[terrain] >= lo[terrain]) & (x[terrain] <= hi[terrain])), "terrain outside its block's box"
+        zlo, zhi = s.zlo.to_numpy()[0], s.zhi.to_numpy()[0]  # the zone's world box of the last check substep
+        if np.array_equal(zlo, last_zlo):
+            continue  # no check substep in this step (they come every few substeps): nothing was activated
+        last_zlo, checks = zlo, checks + 1
+        R, t = s.tR.to_numpy()[0].astype(float), s.tpos.to_numpy()[0].astype(float)
+        llo, lhi = s.t_llo.to_numpy()[0] - s.zone_margin, s.t_lhi.to_numpy()[0] + s.zone_margin
+        ql = (x - t) @ R  # R^T (x - t), row-wise
+        deep = np.all((ql > llo + 0.05) & (ql < lhi - 0.05), axis=1)  # 5 cm inside: the tool moves in a step
+        inside_seen += int(deep.sum())
+        assert not np.any(deep & terrain), f"step {_}: {int((deep & terrain).sum())} terrain particles in the zone"
+        corners = llo + (lhi - llo) * np.array(np.meshgrid([0, 1], [0, 1], [0, 1], indexing="ij")).reshape(3, -1).T
+        world = corners @ R.T + t  # the zone's eight corners: its world box holds them all (up to a step's travel)
+        slack = 1.2 / 128 + 0.005
+        assert np.all(world >= zlo - slack) and np.all(world <= zhi + slack), \
+            f"step {_}: the zone's world box {zlo}..{zhi} misses a corner of {world.min(0)}..{world.max(0)}"
+    assert checks >= 5, f"only {checks} steps held a check substep"
+    assert inside_seen > 1000, "the zone held almost no soil: the test shows nothing"
