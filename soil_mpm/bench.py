@@ -11,6 +11,11 @@ compilation are excluded from the timing and reported separately.
 Unless `--no-compare`, the same push is run again with the active zone off (every particle
 simulated: the solver without terrain) and the JSON's `zone_off` entry gives its bucket mass,
 mean push force and realtime factor beside the zone's (`zone_vs_off`: ratios).
+
+`--repeat N` times the same push N times, each from the same settled pile reloaded: `realtime_factor` is then the
+median of the N runs (`realtime_factor_runs` lists them), since on a shared machine one 1-second push varies by a
+third (docs/soil_mpm.md, "Measured"); the N runs compute the same thing, so their bucket masses must agree to the bit
+(the bench stops with an error if they do not: a determinism check for free).
 """
 from __future__ import annotations
 
@@ -62,7 +67,7 @@ def _push(s, bucket, n_envs, speed, step, seconds):
 def run(preset: str = "train", seconds: float = 2.0, speed: float = 1.6, n_envs: int = 1, step: float = 1.0 / 128,
         threads: int | None = None, shape: str = "convex", sleep: bool = True, pile_mass: float | None = None,
         compare: bool = True, pile_depth: float | None = None, x_min: float | None = None,
-        overrides: dict | None = None) -> dict:
+        overrides: dict | None = None, repeat: int = 1) -> dict:
     """The bench's record; `overrides` (nested, e.g. {"resolution": {"cfl": 0.6}}) patch the preset's soil config
     (a wrong key is named by the config loader)."""
     from . import runtime
@@ -94,7 +99,19 @@ def run(preset: str = "train", seconds: float = 2.0, speed: float = 1.6, n_envs:
     bucket = make_bucket()
     s.set_tool_geometry(bucket)
     setup_s = time.time() - t_setup
-    r = _push(s, bucket, n_envs, speed, step, seconds)
+    if not (isinstance(repeat, int) and repeat >= 1):
+        raise ValueError(f"repeat must be an integer >= 1, got {repeat!r}")
+    runs = []
+    for k in range(repeat):
+        if k:  # the same settled pile again (from the cache)
+            for e in range(n_envs):
+                piles.default_pile(s, e, shape)
+        runs.append(_push(s, bucket, n_envs, speed, step, seconds))
+        if runs[-1]["mass"] != runs[0]["mass"]:
+            raise RuntimeError(f"bench soil: run {k + 1} of the same push loaded {runs[-1]['mass']} kg, run 1 "
+                               f"{runs[0]['mass']} kg: the solver is not deterministic")
+    walls = [q["wall"] for q in runs]
+    r = dict(runs[0], wall=float(np.median(walls)), cpu=float(np.median([q["cpu"] for q in runs])))
     npart, subs, wall = s.particle_count(), r["subs"], r["wall"]
     out = {
         "bench": "soil", "preset": preset, "n_envs": n_envs, "particles": npart, "pile_t": round(cfg.pile.mass / 1e3, 1),
@@ -115,6 +132,9 @@ def run(preset: str = "train", seconds: float = 2.0, speed: float = 1.6, n_envs:
         "mean_force_N": [round(float(v), 1) for v in r["force_mean"]],
         "mean_force_last_0.5s_N": [round(float(v), 1) for v in r["force_tail"]],
     }
+    if repeat > 1:
+        out["repeat"] = repeat
+        out["realtime_factor_runs"] = [round(seconds / w, 3) for w in walls]
     if compare and sleep:
         s.set_sleeping(False)
         for e in range(n_envs):
@@ -149,6 +169,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-sleep", "--no-zone", dest="no_zone", action="store_true",
                     help="switch the active zone off (every particle simulated)")
     ap.add_argument("--no-compare", action="store_true", help="skip the zone-off comparison run")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="time the same push N times (the pile reloaded); realtime_factor is their median")
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                     help="soil config overrides (dotted keys, e.g. resolution.cfl=0.6 material.youngs_modulus=3e6)")
     a = ap.parse_args(argv)
@@ -157,12 +179,14 @@ def main(argv: list[str] | None = None) -> int:
         overrides = parse_overrides(a.set)
     except ConfigError as e:
         ap.error(str(e))
+    if a.repeat < 1:
+        ap.error(f"--repeat must be >= 1, got {a.repeat}")
     if a.pile_mass is not None and not (a.pile_mass > 0 and np.isfinite(a.pile_mass)):
         ap.error(f"--pile-mass must be a positive number of kg, got {a.pile_mass}")
     try:
         res = run(a.preset, a.seconds, a.speed, a.envs, a.step, threads=a.threads, shape=a.shape, sleep=not a.no_zone,
                   pile_mass=a.pile_mass, compare=not a.no_compare, pile_depth=a.pile_depth,
-                  x_min=a.x_min, overrides=overrides)
+                  x_min=a.x_min, overrides=overrides, repeat=a.repeat)
     except ConfigError as e:
         print(f"lhd bench soil: {e}", file=sys.stderr)
         return 2

@@ -18,3 +18,9 @@ def test_an_impossible_cfl_is_named(capsys):
 def test_an_override_without_a_value_is_refused():
     with pytest.raises(SystemExit):
         main(["--set", "resolution.cfl"])
+
+
+def test_a_repeat_below_one_is_refused(capsys):
+    with pytest.raises(SystemExit):
+        main(["--repeat", "0"])
+    assert "--repeat must be >= 1" in capsys.readouterr().err
