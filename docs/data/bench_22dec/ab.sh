@@ -2,11 +2,7 @@
 # the same quiet window: main (this session's code) against the code before it (a worktree of 981752a at $OLD),
 # alternated; issue 13's jobs paused
 cd /work/main
-PIDS=$(pgrep -f "lhd_taichi.cli (train|eval)|ray::" | tr '\n' ' ')
-echo "pausing $PIDS"; [ -n "$PIDS" ] && kill -STOP $PIDS
-trap "[ -n \"$PIDS\" ] && kill -CONT $PIDS; echo resumed" EXIT
-export TI_OFFLINE_CACHE_FILE_PATH=/work/main/.cache/taichi MPLBACKEND=Agg
-unset LHD_TI_THREADS OMP_NUM_THREADS
+. /work/main/docs/data/bench_22dec/pause.sh
 O=${OUT:-/work/main/docs/data/bench_22dec}; OLD=${OLD:-/work/exp}
 old() { (cd $OLD && PYTHONPATH=$OLD /work/main/.venv/bin/python -m lhd_taichi.cli "$@"); }
 new() { /work/main/.venv/bin/lhd "$@"; }
