@@ -69,6 +69,15 @@ class ZoneMixin:
             ti.atomic_max(self.bhi[e, b][a], self.x[e, p][a])
 
     @ti.func
+    def _near_cbox(self, e, il, ih):
+        """1 if the cells il..ih (x, y) meet the columns next to the check substep's visited ones (cbox)."""
+        r = 0
+        if (ih[0] + 1 >= self.cbox[e, 0] and il[0] <= self.cbox[e, 1] and ih[1] + 1 >= self.cbox[e, 2]
+                and il[1] <= self.cbox[e, 3]):
+            r = 1
+        return r
+
+    @ti.func
     def _block_may_wake(self, e, b):
         """1 unless no terrain particle of block b can pass the activation test: its box misses both the
         zone's world box (zlo, zhi) and the columns next to the check substep's visited ones (cbox)."""
@@ -82,9 +91,7 @@ class ZoneMixin:
                 o = ti.Vector([self.ox, self.oy, self.oz])
                 il = ti.cast((lo - o) * self.inv_dx, ti.i32)
                 ih = ti.cast((hi - o) * self.inv_dx, ti.i32)
-                if (ih[0] + 1 >= self.cbox[e, 0] and il[0] <= self.cbox[e, 1] and ih[1] + 1 >= self.cbox[e, 2]
-                        and il[1] <= self.cbox[e, 3]):
-                    r = 1
+                r = self._near_cbox(e, il, ih)
         return r
 
     @ti.func
@@ -120,10 +127,7 @@ class ZoneMixin:
             wake = self._in_zone(e, xp)
         if wake == 0:
             Ib = ti.cast((xp - ti.Vector([self.ox, self.oy, self.oz])) * self.inv_dx, ti.i32)
-            near = 0
-            if (Ib[0] + 1 >= self.cbox[e, 0] and Ib[0] <= self.cbox[e, 1] and Ib[1] + 1 >= self.cbox[e, 2]
-                    and Ib[1] <= self.cbox[e, 3]):
-                near = 1
+            near = self._near_cbox(e, Ib, Ib)
             for a, b in ti.static(ti.ndrange(2, 2)):
                 if near and self.chit[e, Ib[0] + a, Ib[1] + b] >= 2 * stamp:
                     for c in ti.static(range(2)):
