@@ -1,8 +1,8 @@
 kind: options
-seed: 13
+seed: 34
 device: cpu
 torch_threads: 1
-out_dir: runs/A
+out_dir: runs/repro_A
 env:
   id: lhd/Mucking-v0
   kwargs:
@@ -14,8 +14,10 @@ env:
         energy_penalty: true
   max_episode_steps: null
 total_steps: 0
-total_loadings: 2000
+total_loadings: 3000
+max_cpu_hours: 4.0
 checkpoint_every: 5
+policy_snapshot_every: 25
 log_every: 200
 progress: false
 ma:
@@ -35,13 +37,17 @@ ma:
     updates_per_step: 1
     policy_frequency: 1
     target_frequency: 1
-    critic_dropout: 0.01
+    critic_dropout: 0.0
     critic_layernorm: true
     grad_clip: null
     reward_scale: 1.0
     prior_fraction: 0.5
     prior_buffer_size: 20000
-    bc_weight: 0.4
+    bc_weight: 0.1
+    sigma_min: 0.15
+    n_critics: 2
+    critic_subset: 0
+    actor_q: min
   net:
     conv_channels:
     - 16
@@ -61,10 +67,11 @@ ma:
     - 256
     activation: relu
     normalize_vector: true
+    zero_init_mean: true
 mpa:
   preset: fast
   sac:
-    gamma: 0.995
+    gamma: 0.95
     tau: 0.005
     batch_size: 32
     actor_lr: 0.0003
@@ -85,6 +92,10 @@ mpa:
     prior_fraction: 0.5
     prior_buffer_size: 1000
     bc_weight: 0.4
+    sigma_min: null
+    n_critics: 2
+    critic_subset: 0
+    actor_q: min
   net:
     conv_channels:
     - 16
@@ -104,14 +115,15 @@ mpa:
     - 128
     activation: relu
     normalize_vector: true
+    zero_init_mean: false
 high_level: mpa
-train_ma: false
+train_ma: true
 train_mpa: true
 ma_deterministic_when_frozen: true
-init_ma: runs/B/checkpoints/last.pt
-init_ma_full: false
+init_ma: runs/repro_B/checkpoints/last.pt
+init_ma_full: true
 ma_controller: null
-init_mpa: null
+init_mpa: runs/repro_A2/checkpoints/last.pt
 target_y_range:
 - -2.75
 - 2.75
@@ -131,8 +143,20 @@ dagger_loadings: 0
 dagger_beta: 0.5
 dagger_beta_decay: 1.0
 dagger_max_steps: 0
-mpa_prior_controller: edge
-mpa_prior_loadings: 10
-mpa_pretrain_updates: 500
+mpa_prior_controller: null
+mpa_prior_loadings: 0
+mpa_pretrain_updates: 0
+teacher: alc:configs/alc_tuned.yaml
+residual_beta: 0.5
+ma_obs_extras:
+- alc_action
+- alc_phase
+- alc_dig_time
+- alc_force
+- alc_ground_speed
+ma_obs_exclude:
+- depth
+actor_lr_after_pretrain: null
+freeze_normalizer_after_pretrain: true
 ppo: {}
 ppo_iterations: 0
