@@ -335,53 +335,36 @@ def update_scene(o3d, sc, frame: dict, field: str, mats: dict) -> None:
 
 
 class LiveScene:
-    """The frame-dependent geometry of an offscreen Open3DScene, updated with as little work as
-    measured to matter: the particles (outside / inside the bucket) as two point clouds whose
-    buffers are overwritten each frame (`Scene.update_geometry`; a cloud is re-created only when a
-    frame has more particles than its capacity), the loader as three meshes (frames and boom,
-    bucket, wheels) re-made each frame. One mesh per loader part moved by set_geometry_transform
+    """The frame-dependent geometry of an offscreen Open3DScene: the particles (outside / inside
+    the bucket) as two point clouds and the loader as three meshes (frames and boom, bucket,
+    wheels), all re-made each frame. One mesh per loader part moved by set_geometry_transform
     was tried: 20 renderables made a frame cost 1.8 s of CPU instead of 0.2 s on llvmpipe.
-    `update_scene` (remove and re-add everything) is what the interactive viewer uses."""
+    *Overwriting fixed-capacity clouds in place (`Scene.update_geometry`, 17-22 Dec) was dropped
+    on 23 Dec:* on llvmpipe the soil's cloud vanished from the second frame on (or came out as a
+    black cloud), so every `make demo` since showed an empty drift around the bucket
+    (`tests/env/test_recording_viewer.py` now compares a frame rendered after others with the same
+    frame rendered first). In a process without Taichi, re-creating the clouds costs about what
+    the in-place update did (docs/viewer.md). `update_scene` does the same for the viewer."""
 
     def __init__(self, o3d, sc, mats: dict):
         self.o3d, self.sc, self.mats = o3d, sc, mats
-        R = o3d.visualization.rendering
-        self.flags = R.Scene.UPDATE_POINTS_FLAG | R.Scene.UPDATE_COLORS_FLAG
-        self.cap = {}
 
-    def _points(self, name: str, x: np.ndarray, col: np.ndarray, mat, total: int, hide_at) -> None:
+    def _points(self, name: str, x: np.ndarray, col: np.ndarray, mat) -> None:
         o3d, sc = self.o3d, self.sc
-        n = len(x)
-        # Both clouds are made able to hold every particle of the frame, in the first frame:
-        # creating a cloud is the expensive step (10-15 CPU-s on llvmpipe for ~30k points, against
-        # 0.1 s for a frame that overwrites one), and the bucket's cloud grows while it fills
-        cap = self.cap.get(name, 0)
-        if n > cap or cap == 0:
-            cap = max(256, int(1.05 * max(n, total)))
-        P = np.empty((cap, 3), np.float32)
-        C = np.zeros((cap, 3), np.float32)
-        P[:n], C[:n] = x, col
-        P[n:] = hide_at  # unused slots at the camera's eye: clipped by the near plane
-        pc = o3d.t.geometry.PointCloud(o3d.core.Tensor(P))
-        pc.point.colors = o3d.core.Tensor(C)
-        if cap != self.cap.get(name, 0):
-            if sc.has_geometry(name):
-                sc.remove_geometry(name)
-            sc.add_geometry(name, pc, mat)
-            sc.scene.set_geometry_culling(name, False)  # the buffers change; the first AABB would go stale
-            self.cap[name] = cap
-        else:
-            sc.scene.update_geometry(name, pc, self.flags)
-        sc.show_geometry(name, True)
+        if sc.has_geometry(name):
+            sc.remove_geometry(name)
+        if not len(x):
+            return
+        pc = o3d.t.geometry.PointCloud(o3d.core.Tensor(np.ascontiguousarray(x, np.float32)))
+        pc.point.colors = o3d.core.Tensor(np.ascontiguousarray(col, np.float32))
+        sc.add_geometry(name, pc, mat)
 
-    def update(self, frame: dict, field: str, eye=(0.0, 0.0, 1e4)) -> None:
-        """`eye`: the camera position of the frame (where unused point slots are parked)."""
+    def update(self, frame: dict, field: str) -> None:
         x = np.asarray(frame["px"], np.float32)
         col = frame_colors(frame, field).astype(np.float32)
         inb = np.asarray(frame.get("in_bucket", np.zeros(len(x), bool)), bool)
-        hide = np.asarray(eye, np.float32)
-        self._points("soil", x[~inb], col[~inb], self.mats["pts"], len(x), hide)
-        self._points("load", x[inb], col[inb], self.mats["load"], len(x), hide)
+        self._points("soil", x[~inb], col[~inb], self.mats["pts"])
+        self._points("load", x[inb], col[inb], self.mats["load"])
         for key in ("frame", "bucket", "wheel"):
             if self.sc.has_geometry(f"v_{key}"):
                 self.sc.remove_geometry(f"v_{key}")
@@ -480,8 +463,8 @@ class FrameRenderer:
 
     def _view(self, frame: dict, field: str, title: str) -> np.ndarray:
         if self.backend == "open3d":
-            eye = self._set_camera(frame.get("bucket_pos"))
-            self.live.update(frame, field, eye)
+            self._set_camera(frame.get("bucket_pos"))
+            self.live.update(frame, field)
             return np.asarray(self.r.render_to_image())[..., :3].copy()
         boxes = list(zip(frame["box_c"], frame["box_R"], frame["box_he"]))
         return self._render_mpl(np.asarray(frame["px"], float), frame_colors(frame, field), boxes, title)

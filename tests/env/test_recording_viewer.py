@@ -162,3 +162,42 @@ def test_view_exports_a_rerun_rrd_that_reads_back(rec_path, tmp_path, capsys):
     assert sorted(got) == [round(f["t"], 3) for f in rec.frames]
     for f in rec.frames:
         np.testing.assert_allclose(got[round(f["t"], 3)], f["px"][~f["in_bucket"]])
+
+
+_RENDER_LAST = r"""
+import sys, numpy as np
+from lhd_common.drift import load_drift
+from lhd_taichi.recording import Recording
+from lhd_taichi.render import FrameRenderer
+rec_path, mode, out = sys.argv[1:4]
+frames = Recording.load(rec_path).frames
+r = FrameRenderer(load_drift(), 320, 180, backend="open3d", field="height", camera="fixed", panel=False)
+if mode == "bare":       # the last frame's scene without particles
+    frames = [dict(frames[-1], px=frames[-1]["px"][:0], in_bucket=frames[-1]["in_bucket"][:0])]
+elif mode == "first":    # the last frame, rendered first
+    frames = frames[-1:]
+for f in frames:         # "sequence": every frame in turn, the last one kept
+    img = r.render_frame(f)
+np.save(out, img)
+"""
+
+
+def test_a_frame_rendered_after_others_equals_the_same_frame_rendered_first(rec_path, tmp_path):
+    """The offscreen renderer keeps no stale geometry: the soil drawn in the third frame of a run is the soil of a
+    new renderer's first frame (until 23 Dec the soil's point cloud, overwritten in place, vanished from the second
+    frame on). Each rendering in its own process, as `lhd view` runs (no Taichi beside Open3D; one Filament engine
+    a process)."""
+    import os
+    import subprocess
+    import sys
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    img = {}
+    for mode in ("sequence", "first", "bare"):
+        out = tmp_path / f"{mode}.npy"
+        r = subprocess.run([sys.executable, "-c", _RENDER_LAST, str(rec_path), mode, str(out)], capture_output=True,
+                           text=True, env=env, timeout=600)
+        assert r.returncode == 0, r.stderr[-2000:]
+        img[mode] = np.load(out).astype(int)
+    differ = lambda a, b: int((np.abs(img[a] - img[b]).max(-1) > 24).sum())  # pixels that differ visibly
+    assert differ("first", "bare") > 100                  # the particles cover pixels: the test can see them go
+    assert differ("sequence", "first") <= 0.02 * differ("first", "bare")  # ... and a later frame draws them too
