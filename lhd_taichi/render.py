@@ -339,7 +339,7 @@ class LiveScene:
     the bucket) as two point clouds and the loader as three meshes (frames and boom, bucket,
     wheels), all re-made each frame. One mesh per loader part moved by set_geometry_transform
     was tried: 20 renderables made a frame cost 1.8 s of CPU instead of 0.2 s on llvmpipe.
-    *Overwriting fixed-capacity clouds in place (`Scene.update_geometry`, 17-22 Dec) was dropped
+    *Overwriting fixed-capacity clouds in place (`Scene.update_geometry`, 15-22 Dec) was dropped
     on 23 Dec:* on llvmpipe the soil's cloud vanished from the second frame on (or came out as a
     black cloud), so every `make demo` since showed an empty drift around the bucket
     (`tests/env/test_recording_viewer.py` now compares a frame rendered after others with the same
