@@ -341,7 +341,7 @@ class LiveScene:
     was tried: 20 renderables made a frame cost 1.8 s of CPU instead of 0.2 s on llvmpipe.
     *Overwriting fixed-capacity clouds in place (`Scene.update_geometry`, 15-22 Dec) was dropped
     on 23 Dec:* on llvmpipe the soil's cloud vanished from the second frame on (or came out as a
-    black cloud), so every `make demo` since showed an empty drift around the bucket
+    black cloud), so `make demo` showed an empty drift around the bucket
     (`tests/env/test_recording_viewer.py` now compares a frame rendered after others with the same
     frame rendered first). In a process without Taichi, re-creating the clouds costs about what
     the in-place update did (docs/viewer.md). `update_scene` does the same for the viewer."""
