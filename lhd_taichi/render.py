@@ -344,7 +344,8 @@ class LiveScene:
     black cloud), so `make demo` showed an empty drift around the bucket
     (`tests/env/test_recording_viewer.py` now compares a frame rendered after others with the same
     frame rendered first). In a process without Taichi, re-creating the clouds costs about what
-    the in-place update did (docs/viewer.md). `update_scene` does the same for the viewer."""
+    the in-place update did (docs/viewer.md). `update_scene` re-makes the viewer's geometry the same way,
+    but with legacy clouds, measured slower per frame (docs/viewer.md)."""
 
     def __init__(self, o3d, sc, mats: dict):
         self.o3d, self.sc, self.mats = o3d, sc, mats

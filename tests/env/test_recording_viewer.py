@@ -28,6 +28,12 @@ def _frame(k, n=600, rng=None):
             "ma_depth": np.full((1, 36, 64), 40 * k, np.uint8)}
 
 
+def _headless_env() -> dict:
+    """This process's environment without a display: the renderer's headless path, as on CI."""
+    import os
+    return {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+
+
 @pytest.fixture()
 def rec_path(tmp_path):
     rec = Recording(meta={"loading_index": 1, "control_dt": 1 / 16, "record_every": 8, "capacity": 17500.0,
@@ -95,12 +101,11 @@ def test_ply_export_of_a_frame(rec_path, tmp_path):
 def test_view_renders_recording_to_mp4_headless(rec_path, tmp_path):
     """`lhd view REC --out MP4` as a user runs it: its own process, no display. (In a process that has used
     Taichi, Open3D's llvmpipe renderer costs 10-30x: docs/viewer.md; pytest's workers have.)"""
-    import os
     import subprocess
     import sys
     from lhd_taichi.render import mp4_frame_count
     out = tmp_path / "rec.mp4"
-    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    env = _headless_env()
     r = subprocess.run([sys.executable, "-m", "lhd_taichi.cli", "view", str(rec_path), "--out", str(out), "--size",
                         "192x108", "--camera", "fixed", "--no-progress"], capture_output=True, text=True, env=env,
                        timeout=600)
@@ -187,10 +192,9 @@ def test_a_frame_rendered_after_others_equals_the_same_frame_rendered_first(rec_
     new renderer's first frame (until 23 Dec the soil's point cloud, overwritten in place, vanished from the second
     frame on). Each rendering in its own process, as `lhd view` runs (no Taichi beside Open3D; one Filament engine
     a process)."""
-    import os
     import subprocess
     import sys
-    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    env = _headless_env()
     img = {}
     for mode in ("sequence", "first", "bare"):
         out = tmp_path / f"{mode}.npy"
