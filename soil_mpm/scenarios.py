@@ -70,7 +70,8 @@ def _gives_back_its_solvers(fn):
 def _slab_world(length: float, height: float, thickness: float, dx: float | None, preset: str,
                 friction_deg: float, cohesion_pa: float, density: float, floor_friction: float,
                 max_particles: int, x_min: float = 0.0, sleep: bool = False,
-                material: dict | None = None, tool: dict | None = None) -> MPMSolver:
+                material: dict | None = None, tool: dict | None = None,
+                resolution: dict | None = None) -> MPMSolver:
     """A quasi-2D slot `thickness` wide (y), `length` long (x, end wall at x = length, open
     end at x_min), `height` tall, with frictionless side walls and a Coulomb floor."""
     rise = min(0.02, 0.25 * thickness)  # the DriftGeometry's roof arc; kept tiny and above the soil
@@ -80,8 +81,9 @@ def _slab_world(length: float, height: float, thickness: float, dx: float | None
            "density_spread": 0.0}
     mat.update(material or {})
     over: dict[str, Any] = {"material": mat, "domain": {"x_min": float(x_min)}, "sleep": {"enabled": bool(sleep)}}
+    over["resolution"] = dict(resolution or {})
     if dx is not None:
-        over["resolution"] = {"dx": float(dx)}
+        over["resolution"]["dx"] = float(dx)
     if tool:
         over["tool"] = tool
     cfg = load_soil_config(preset=preset, overrides=over)
@@ -259,7 +261,8 @@ def repose(friction_deg: float, cohesion_pa: float = 0.0, preset: str = "fidelit
 @_gives_back_its_solvers
 def blade_cutting(width: float, depth: float, rake_deg: float, friction_deg: float, cohesion_pa: float = 0.0,
                   speed: float = 0.4, preset: str = "fidelity", dx: float | None = None, density: float = 2000.0,
-                  tool_friction: float = 0.3, travel: float | None = None, bed_depth: float | None = None) -> dict:
+                  tool_friction: float = 0.3, travel: float | None = None, bed_depth: float | None = None,
+                  cfl: float | None = None) -> dict:
     """A flat blade of width `width` cutting `depth` deep through a level bed at `speed`
     (quasi-static: slow enough that inertia, rho*v^2*depth, is a few % of the weight term).
 
@@ -269,7 +272,8 @@ def blade_cutting(width: float, depth: float, rake_deg: float, friction_deg: flo
     leaning back), its tip `depth` below the bed surface. It starts embedded (the bed above
     the cut only ahead of its face), the bed settles against it, then it travels `travel`
     (default 2*depth); the steady forces are the means over the second half of the travel,
-    after the first failure wedge has formed (the full history is returned). The plate's end
+    after the first failure wedge has formed (the full history is returned). `cfl` overrides the
+    preset's CFL number (the substep study, docs/soil_mpm.md). The plate's end
     below its tip is bevelled off horizontally: a sharp cutting edge, as the FEE's blade (a
     blunt end face of a raked plate pushes forward and down into the bed under the cut: 18 %
     more force at 60 deg, measured).
@@ -308,7 +312,8 @@ def blade_cutting(width: float, depth: float, rake_deg: float, friction_deg: flo
     x0 = 2 * s
     solver = _slab_world(length, D + 3 * depth + 4 * s, th, dx, preset, friction_deg, cohesion_pa, density,
                          floor_friction=0.8, max_particles=_cap(length, D, th, s),
-                         tool={"friction": float(tool_friction), "penetration_force_scaling": 1.0})
+                         tool={"friction": float(tool_friction), "penetration_force_scaling": 1.0},
+                         resolution=None if cfl is None else {"cfl": float(cfl)})
     # the soil sees the tool surface offset by the contact margin: put the effective tip at depth d
     tip0 = np.array([x_blade, 0.0, h_low + solver.tool_margin])
     u = np.array([-math.cos(beta), 0.0, math.sin(beta)])   # along the blade, tip -> top (up and back)
