@@ -88,16 +88,18 @@ def init(arch: str | None = None, threads: int | None = None, seed: int | None =
 
 
 def _serial_loops(arch: str, threads: int) -> bool:
-    """Whether the solvers' kernels run their loops on the calling thread (``ti.loop_config(serialize=True)``): opt-in,
-    ``LHD_TI_SERIAL_LOOPS=1``, for one-thread CPU processes.
+    """Whether the solvers' kernels run their loops on the calling thread (``ti.loop_config(serialize=True)``): on by
+    default in one-thread CPU processes (training and evaluation workers, the process vector env's workers, the test
+    suite); ``LHD_TI_SERIAL_LOOPS=0`` keeps the parallel schedule there too.
 
     On the CPU Taichi's launching thread runs no parallel loop itself: it hands each one to the thread pool and sleeps
     until the pool is done, even with one pool thread, so a one-thread run pays two thread switches per parallel
-    loop; serialised, it saves about 3 % of a loading's CPU (docs/soil_mpm.md, "Speed design"). It is off by default
-    because serial code is compiled separately and rounds a few operations differently: a one-thread run would no
-    longer give the bits of a multi-thread one (`lhd eval --ray`'s one-thread workers against the in-process
-    executor, tests/hrl/test_ray.py). It applies only with one CPU thread."""
-    env = os.environ.get("LHD_TI_SERIAL_LOOPS", "0")
+    loop (about 90 a control step). On this project's 2-core VMs that cost 19 % of a one-thread env step's CPU
+    (median of 7 alternated pairs, 23 Dec; docs/soil_mpm.md, "Speed design"). Serial code is compiled separately and
+    rounds a few operations differently, so a one-thread run's bits differ from a multi-thread run's (which do not
+    depend on the thread count); each is reproducible, and the pile cache keeps their piles apart
+    (`piles.pile_cache_key`). It applies only with one CPU thread."""
+    env = os.environ.get("LHD_TI_SERIAL_LOOPS", "1")
     if env not in ("0", "1"):
         raise RuntimeConfigError(f"soil_mpm.runtime.init: LHD_TI_SERIAL_LOOPS must be 0 or 1, got {env!r}")
     return env == "1" and arch == "cpu" and threads == 1
