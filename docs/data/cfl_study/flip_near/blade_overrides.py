@@ -22,5 +22,5 @@ for cfl in map(float, sys.argv[5:]):
     t = time.process_time()
     import os; r = scenarios.blade_cutting(width=1.0, depth=float(os.environ.get("DEPTH", "0.3")), rake_deg=rake, friction_deg=35.0, speed=speed, dx=dx, preset=os.environ.get("PRESET", "fidelity"))
     print(json.dumps({"preset": os.environ.get("PRESET", "fidelity"), "depth": float(os.environ.get("DEPTH", "0.3")), "dx": dx, "speed": speed, "rake": rake, "tool": tov, "cfl": cfl, "fh": round(r["horizontal_force_n"], 1),
-                      "fv": round(r["vertical_force_n"], 1), "ratio_q": round(r["horizontal_force_n"] / r["fee_surcharged_horizontal_force_n"], 3),
+                      "fv": round(r["vertical_force_n"], 1), "ratio_q": round(r["horizontal_force_n"] / r["fee_surcharged_horizontal_force_n"], 3), "vratio_q": round(r["vertical_force_n"] / r["fee_surcharged_vertical_force_n"], 3),
                       "cut": round(r["cut_depth_m"], 3), "q": round(r["surcharge_pa"], 1), "cpu": round(time.process_time() - t, 1)}), flush=True)
