@@ -76,6 +76,25 @@ def test_shape_seed_drift_extra_and_resolution_preset_change_the_key():
     assert _key(replace(cfg, preset="renamed")) == base
 
 
+def test_the_loop_schedule_changes_the_key(monkeypatch):
+    """Serial and parallel loops round differently (soil_mpm.runtime._serial_loops): their piles are kept apart,
+    whether the runtime is initialised or the schedule is read from the environment before it is."""
+    from soil_mpm import runtime
+    cfg = load_soil_config()
+    monkeypatch.setattr(runtime, "_state", None)
+    monkeypatch.setenv("LHD_TI_THREADS", "1")
+    monkeypatch.setenv("LHD_TI_SERIAL_LOOPS", "1")
+    serial = _key(cfg)
+    monkeypatch.setenv("LHD_TI_SERIAL_LOOPS", "0")
+    parallel = _key(cfg)
+    assert serial != parallel
+    monkeypatch.setenv("LHD_TI_SERIAL_LOOPS", "1")
+    monkeypatch.setenv("LHD_TI_THREADS", "2")  # serial loops apply to one-thread processes only
+    assert _key(cfg) == parallel
+    monkeypatch.setattr(runtime, "_state", {"arch": "cpu", "serial_loops": True})
+    assert _key(cfg) == serial
+
+
 def test_a_change_to_any_soil_source_file_changes_the_key(tmp_path, monkeypatch):
     src = tmp_path / "soil_mpm"
     shutil.copytree(piles.SOURCE_DIR, src, ignore=shutil.ignore_patterns("__pycache__"))
