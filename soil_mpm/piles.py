@@ -227,28 +227,18 @@ def _taichi_arch() -> str:
     return str(st["arch"]) if st else os.environ.get("LHD_TI_ARCH", "cpu")
 
 
-def _loop_schedule() -> str:
-    """"serial" or "parallel": the kernels' loop schedule of this process (runtime._serial_loops), which rounds
-    a few operations differently, so piles settled under each are kept apart."""
-    from . import runtime
-    st = runtime._state
-    if st is not None:
-        return "serial" if st["serial_loops"] else "parallel"
-    threads = int(os.environ.get("LHD_TI_THREADS") or (os.cpu_count() or 1))
-    return "serial" if runtime._serial_loops(_taichi_arch(), threads) else "parallel"
-
-
 def pile_cache_key(cfg, drift, shape: str, seed: int, extra: Mapping[str, Any] | None = None) -> str:
     """The one cache key of a settled pile (soil_mpm.piles.default_pile and lhd_taichi's world).
 
     Hashes the whole resolved soil configuration ``cfg`` (a SoilConfig: material, resolution,
     tool, sleep, domain incl. gravity, pile settings, and any section added later), the drift
-    geometry, the shape and seed, the Taichi arch and loop schedule (`_loop_schedule`), the pile file format
+    geometry, the shape and seed, the Taichi arch and loop schedule (`runtime.loop_schedule`), the pile file format
     and :func:`solver_source_hash`; ``extra`` (JSON-able) adds what a caller's own pile builder
     depends on. Left out: the preset's name (its content is in ``resolution``) and
     ``domain.max_particles`` (buffer capacity, it does not shape a pile).
     Returns 16 hex digits.
     """
+    from . import runtime
     c = asdict(cfg)
     c.pop("preset", None)
     c.get("domain", {}).pop("max_particles", None)
@@ -256,7 +246,7 @@ def pile_cache_key(cfg, drift, shape: str, seed: int, extra: Mapping[str, Any] |
         c["pile"]["shape"], c["pile"]["seed"] = str(shape), int(seed)
     blob = json.dumps({"cfg": c, "drift": asdict(drift), "shape": str(shape), "seed": int(seed),
                        "format": FORMAT_VERSION, "code": solver_source_hash(), "arch": _taichi_arch(),
-                       "loops": _loop_schedule(), "extra": extra or {}}, sort_keys=True, default=repr)
+                       "loops": runtime.loop_schedule(), "extra": extra or {}}, sort_keys=True, default=repr)
     return hashlib.sha1(blob.encode()).hexdigest()[:16]
 
 

@@ -52,8 +52,7 @@ def init(arch: str | None = None, threads: int | None = None, seed: int | None =
         if arch not in archs:
             raise RuntimeConfigError(f"soil_mpm.runtime.init: unknown arch '{arch}' (choose from {sorted(archs)})")
         if threads is None:
-            env_t = os.environ.get("LHD_TI_THREADS")
-            threads = int(env_t) if env_t else (os.cpu_count() or 1)
+            threads = _default_threads()
         if threads < 1:
             raise RuntimeConfigError(f"soil_mpm.runtime.init: threads must be >= 1, got {threads}")
         seed = 0 if seed is None else int(seed)
@@ -103,6 +102,22 @@ def _serial_loops(arch: str, threads: int) -> bool:
     if env not in ("0", "1"):
         raise RuntimeConfigError(f"soil_mpm.runtime.init: LHD_TI_SERIAL_LOOPS must be 0 or 1, got {env!r}")
     return env == "1" and arch == "cpu" and threads == 1
+
+
+def _default_threads() -> int:
+    """The CPU thread count init() takes when given none: LHD_TI_THREADS, else every core."""
+    env_t = os.environ.get("LHD_TI_THREADS")
+    return int(env_t) if env_t else (os.cpu_count() or 1)
+
+
+def loop_schedule() -> str:
+    """"serial" or "parallel": this process's loop schedule (`_serial_loops`), the running one after init(), else the
+    one init() would choose from the environment. The two round differently (the pile cache keeps them apart)."""
+    if _state is not None:
+        serial = _state["serial_loops"]
+    else:
+        serial = _serial_loops(os.environ.get("LHD_TI_ARCH", "cpu"), _default_threads())
+    return "serial" if serial else "parallel"
 
 
 def settings() -> dict | None:
