@@ -210,8 +210,11 @@ class CoupledWorld:
         (`initial_pile_particles`, same shapes with the toe moved) and cached in .cache/piles.
         The other environments' soil is set aside while env i settles and restored afterwards.
         """
-        others = {j: self.save_pile(j) for j in range(self.n_envs) if j != i and self.soil.particle_count(j) > 0}
-        for j in others:  # emptied while env i settles (they would share its substeps): the same pile in any batch
+        # the others are emptied while env i settles (they would share its substeps: the same pile in any batch) and
+        # put back whole, history included, so that they run on as if nothing happened (a cold pile cache must not
+        # change the run: tests/env/test_coupled.py, the unrendered parts)
+        others = {j: self.soil.env_snapshot(j) for j in range(self.n_envs) if j != i and self.soil.particle_count(j) > 0}
+        for j in others:
             self.soil.set_particles(j, np.zeros((0, 3)))
         self.soil.disable_tool()
         if self.cfg.pile.toe_x <= 0:
@@ -221,7 +224,7 @@ class CoupledWorld:
         else:
             state = self._own_settled_pile(i, shape)
         for j, sj in others.items():
-            self.soil.set_particles(j, sj["x"], sj["v"], sj["stress"], sj["J"], sj["C"], sj["state"])
+            self.soil.restore_env(j, sj)
         return state
 
     def _own_settled_pile(self, i: int, shape: str) -> dict:

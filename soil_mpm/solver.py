@@ -443,6 +443,52 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
         self._substep_count = 0
         self._lead = 0.0
 
+    #: the Taichi fields indexed by environment first: an env's particles, active list, terrain, grid record, tool,
+    #: material and error counters (the grid copies g4 and the partitions' z ranges zr lead with the partition and
+    #: hold nothing between substeps; the max-counts nmax_* are recomputed on restore)
+    ENV_FIELDS = ("x", "v", "C", "sig", "J", "state", "calm", "n_part", "alist", "n_act", "changed", "full_check",
+                  "blo", "bhi", "zlo", "zhi", "gv", "gwake", "chit", "cbox", "col_f", "col_t", "col_v", "sm", "sf",
+                  "rho", "lam", "mu", "model", "sinphi", "sinpsi", "coh", "tcut", "pen_scale", "tool_on", "tpos", "tR",
+                  "tvel", "tomg", "pw_c", "pw_R", "t_lo", "t_hi", "t_llo", "t_lhi", "edge_w", "imp_f", "imp_t",
+                  "vmax_step", "err_nan", "err_esc", "err_first")
+
+    def env_snapshot(self, env: int) -> dict:
+        """Everything of env that a later step reads (the ENV_FIELDS slices and the host's records of env: grid
+        speed, wave speed, particle count, removed mass, tool upload and readback rows, material), for
+        :meth:`restore_env`. Environments share the substep, so a caller that must empty one env for a while (the
+        coupled world settling another env's pile) puts it back with its whole history, not only its particles:
+        a particle restore (`set_particles`) forgets the grid-speed record and the merge timers, and the next steps'
+        substeps then differ from those of a run that never set it aside."""
+        env = self._check_env(env)
+        snap = {name: getattr(self, name).to_numpy()[env].copy() for name in self.ENV_FIELDS}
+        snap["_host"] = {"vmax": float(self._vmax[env]), "cp": float(self._cp[env]), "n": int(self._n_host[env]),
+                         "removed_mass": float(self.removed_mass[env]), "tool_host": self._tool_host[env].copy(),
+                         "rb": self._rb[env].copy(), "mat": self._mat[env]}
+        return snap
+
+    def restore_env(self, env: int, snap: dict) -> None:
+        """Put back env as :meth:`env_snapshot` saw it (the other envs and the solver's clock are left as they are)."""
+        env = self._check_env(env)
+        missing = [k for k in self.ENV_FIELDS + ("_host",) if k not in snap]
+        if missing:
+            raise ValueError(f"restore_env(env={env}): not a snapshot of this solver (missing {missing[:3]})")
+        for name in self.ENV_FIELDS:
+            f = getattr(self, name)
+            a = f.to_numpy()
+            if a[env].shape != np.shape(snap[name]):
+                raise ValueError(f"restore_env(env={env}): '{name}' has shape {np.shape(snap[name])}, "
+                                 f"this solver {a[env].shape}")
+            a[env] = snap[name]
+            f.from_numpy(a)
+        h = snap["_host"]
+        self._vmax[env], self._cp[env], self._n_host[env] = h["vmax"], h["cp"], h["n"]
+        self.removed_mass[env] = h["removed_mass"]
+        self._tool_host[env], self._rb[env] = h["tool_host"], h["rb"]
+        self._mat[env] = h["mat"]
+        self._vt = None
+        self.nmax_part[None] = max(self._n_host)
+        self.nmax_act[None] = int(self.n_act.to_numpy().max())
+
     def lattice_points(self, lo, hi, rng: np.random.Generator | None = None, jitter: float = 0.0) -> np.ndarray:
         """Particle positions filling the box [lo, hi] on this solver's particle lattice
         (spacing dx/ppc aligned with the grid; every other point when resolution.lattice is

@@ -342,6 +342,10 @@ def test_batched_envs_share_one_world(world):
 def test_unrendered_parts_read_zeros_and_change_nothing_else(env):
     """`observe_only`: parts nobody reads are not rendered (zeros of their space); the dynamics, scalars, rewards
     and the soil are those of the fully rendered run to the bit. Bad keys are refused by name."""
+    # the world's other slot is emptied: its soil (the batched test's) would share the substep and, creeping on while
+    # these runs step, change env 0's substeps between the runs whatever is rendered
+    env.world.soil.set_particles(1, np.zeros((0, 3)))
+
     def run(keys):
         env.observe_only(keys)
         env.reset_pile(pile_shape="left_skewed", seed=7)

@@ -431,3 +431,43 @@ def test_dilating_rock_past_the_loose_ratio_carries_no_stress_and_its_volume_is_
     loose = d["J"] >= j_loose * (1 - 1e-6)
     assert loose.mean() > 0.5  # most of the block did dilate to the cap (the test exercises it)
     assert np.abs(d["stress"][loose]).max() == 0.0
+
+
+def test_an_env_set_aside_and_restored_runs_on_as_if_never_touched(fresh, block):
+    """`env_snapshot` / `restore_env`: env 1 emptied and put back (what the coupled world does while it settles another
+    env's pile) steps on to the same bits as the run that never set it aside, its merge timers and grid-speed record
+    included (which a particle restore, `set_particles` of its export, forgets: that run differs)."""
+    s = fresh
+    b = make_bucket(width=1.2, depth=0.8, height=0.6, thickness=0.05)
+    s.set_tool_geometry(b)
+    for e in (0, 1):
+        s.set_material(e, cohesion=0.0, friction_angle_deg=35.0)
+        s.set_particles(e, block(s, (2.0, -1.4, 0.0), (4.0, 1.4, 0.6), np.random.default_rng(e)))
+    s.set_tool_state([[1.7, 0.0, 0.06], [1.8, 0.3, 0.06]], [[0, 0, 0, 1]] * 2, [[1.6, 0, 0], [1.2, 0, 0]])
+    for _ in range(12):  # both envs digging: active soil, calm timers running, a grid-speed record
+        s.step(0.02)
+    start = {e: s.env_snapshot(e) for e in (0, 1)}
+    clock = (s._substep_count, s._lead, s._stamp, s.time)
+
+    def run(set_aside):
+        for e in (0, 1):
+            s.restore_env(e, start[e])
+        s._substep_count, s._lead, s._stamp, s.time = clock
+        if set_aside == "snapshot":
+            snap = s.env_snapshot(1)
+            s.set_particles(1, np.zeros((0, 3)))
+            s.restore_env(1, snap)
+        elif set_aside == "particles":
+            d = s.export(1)
+            s.set_particles(1, np.zeros((0, 3)))
+            s.set_particles(1, d["x"], d["v"], d["stress"], d["J"], d["C"], d["state"])
+        for _ in range(10):
+            s.step(0.02)
+        return [s.export(e)["x"] for e in (0, 1)]
+
+    ref = run(None)
+    assert start[1]["calm"].any() and start[1]["_host"]["vmax"] > 0  # there is a history to lose
+    assert all(np.array_equal(a, r) for a, r in zip(run("snapshot"), ref))
+    assert not all(np.array_equal(a, r) for a, r in zip(run("particles"), ref))
+    with pytest.raises(ValueError, match="not a snapshot"):
+        s.restore_env(0, {"x": start[0]["x"]})
