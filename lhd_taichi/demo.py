@@ -40,6 +40,8 @@ def main(argv: list[str]) -> int | None:
                    "else the ALC's edge rule)")
     p.add_argument("--frame-every", type=int, default=8, help="render a frame every N control steps (16 Hz)")
     p.add_argument("--size", default="800x450", help="frame size WxH")
+    p.add_argument("--render-stall-s", type=float, default=300.0,
+                   help="restart the rendering process from its next frame when it writes none for this long")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--renderer", default="auto", choices=["auto", "open3d", "matplotlib"])
     p.add_argument("--max-duration", type=float, default=None, help="cut each loading after this many seconds "
@@ -51,6 +53,8 @@ def main(argv: list[str]) -> int | None:
     p.add_argument("--record-subsample", type=int, default=1, metavar="K",
                    help="keep every K-th particle in the recordings (and all in the bucket)")
     a = p.parse_args(argv)
+    if not (a.render_stall_s > 0 and a.render_stall_s < float("inf")):
+        p.error(f"--render-stall-s must be a positive number of seconds, got {a.render_stall_s}")
     if a.loadings < 1 or a.frame_every < 1 or a.record_subsample < 1:
         p.error("--loadings, --frame-every and --record-subsample must be >= 1")
     from .recording import FIELDS
@@ -67,7 +71,7 @@ def main(argv: list[str]) -> int | None:
     from .config import load_env_config
     from .envs import MuckingEnv
     from .recording import LoadingRecorder, Recording, drift_meta
-    from .render import depth_png, mp4_frame_count, render_recordings_job
+    from .render import depth_png, mp4_frame_count
 
     out = Path(a.out)
     (out / "frames").mkdir(parents=True, exist_ok=True)
@@ -170,15 +174,7 @@ def main(argv: list[str]) -> int | None:
            "fps": max(1, round(16 / a.frame_every)), "size": [w, h], "field": a.field, "camera": a.camera,
            "renderer": a.renderer, "capacity": float(cfg.capacity), "drift": drift_meta(env.world.drift),
            "result": str(scratch / "render.json")}
-    import multiprocessing as mp
-    proc = mp.get_context("spawn").Process(target=render_recordings_job, args=(job,), name="lhd-demo-render")
-    proc.start()
-    proc.join()
-    try:
-        res = json.loads((scratch / "render.json").read_text())
-    except (OSError, ValueError):
-        res = {"backend": None, "error": f"the rendering process ended with exit code {proc.exitcode}", "mp4": None,
-               "frames": 0, "timing": {}}
+    res = render_with_watchdog(job, stall_s=a.render_stall_s)
     for f in scratch.glob("*"):
         f.unlink()
     scratch.rmdir()
@@ -190,7 +186,7 @@ def main(argv: list[str]) -> int | None:
     timing["render_s"] = time.perf_counter() - t_r
     timing = {k: (round(v, 2) if isinstance(v, float) else {kk: round(vv, 3) for kk, vv in v.items()})
               for k, v in timing.items()}
-    summary = {"controller": name, "ma": ma_spec, "positions": pos_spec, "renderer": res["backend"], "renderer_error": res["error"],
+    summary = {"render_restarts": res.get("restarts", 0), "controller": name, "ma": ma_spec, "positions": pos_spec, "renderer": res["backend"], "renderer_error": res["error"],
                "field": a.field, "camera": a.camera, "size": [w, h], "frames": frame, "mp4": mp4,
                "mp4_frames": mp4_frame_count(mp4) if mp4 else 0, "recordings": [str(p) for p in recorder.paths],
                "wall_s": round(time.perf_counter() - t0, 1), "timing": timing, "loadings": recs}
@@ -202,3 +198,55 @@ def main(argv: list[str]) -> int | None:
           f"rendering {timing['render_s']:.0f} s)", flush=True)
     env.close()
     return 0
+
+
+#: a rendering process restarted this many times without a frame between is given up
+RENDER_MAX_RESTARTS = 3
+
+
+def render_with_watchdog(job: dict, stall_s: float = 300.0, poll_s: float = 1.0) -> dict:
+    """`render_recordings_job` in a spawned process, restarted from its next frame when it writes no frame for
+    `stall_s` seconds. Open3D's offscreen Filament renderer on llvmpipe hung now and then inside a frame, spinning
+    (23 Dec: twice in about five `make demo`s, after 5 and 8 of 76-77 frames, while the same recordings rendered alone
+    took at most 25 s a frame; Filament's tracker reports races in its offscreen flushAndWait), and the demo then
+    never ended. A resumed job skips the frames on disk (advancing the follow camera over them, so the frames are
+    those of an uninterrupted run) and assembles the MP4 from all the PNGs. Returns the job's result with "restarts";
+    after RENDER_MAX_RESTARTS restarts in a row that wrote no frame, a result that names the failure (the loadings'
+    records and the frames so far are kept)."""
+    import multiprocessing as mp
+    from .render import render_recordings_job
+    frames_dir, result = Path(job["frames_dir"]), Path(job["result"])
+    ctx = mp.get_context("spawn")
+
+    def frames_done() -> int:
+        return len(list(frames_dir.glob("frame_*.png")))
+
+    restarts, stuck = 0, 0
+    while True:
+        start = frames_done()
+        result.unlink(missing_ok=True)
+        proc = ctx.Process(target=render_recordings_job, args=({**job, "start": start},), name="lhd-demo-render")
+        proc.start()
+        last, t_last, killed = start, time.monotonic(), False
+        while proc.is_alive():
+            proc.join(poll_s)
+            n = frames_done()
+            if n != last:
+                last, t_last = n, time.monotonic()
+            elif proc.is_alive() and time.monotonic() - t_last > stall_s:
+                proc.kill()
+                proc.join()
+                killed = True
+        if not killed:
+            if proc.exitcode == 0 and result.exists():
+                return {**json.loads(result.read_text()), "restarts": restarts}
+            return {"backend": None, "mp4": None, "frames": last, "timing": {}, "restarts": restarts,
+                    "error": f"the rendering process ended with exit code {proc.exitcode}"}
+        restarts += 1
+        stuck = stuck + 1 if last == start else 0
+        if stuck >= RENDER_MAX_RESTARTS:
+            return {"backend": None, "mp4": None, "frames": last, "timing": {}, "restarts": restarts,
+                    "error": f"the rendering process wrote no frame for {stall_s:.0f} s, {stuck} times in a row at "
+                             f"frame {last}"}
+        print(f"lhd demo: the rendering process wrote no frame for {stall_s:.0f} s (at frame {last}); "
+              f"restarting it from there", flush=True)

@@ -448,6 +448,12 @@ class FrameRenderer:
         self.r.setup_camera(fov, list(look), list(eye), [0.0, 0.0, 1.0])
         return eye
 
+    def skip_frame(self, frame: dict) -> None:
+        """Advance the follow camera over a frame without rendering it (a resumed job's frames then look as an
+        uninterrupted run's: the camera's eye is smoothed from frame to frame)."""
+        if self.camera != "fixed" and frame.get("bucket_pos") is not None:
+            self._eye = follow_view(frame["bucket_pos"], self._eye)[2]
+
     def render(self, particles: np.ndarray, boxes, title: str = "") -> np.ndarray:
         """The 3D view only (H, W, 3) uint8 of particles (n, 3) coloured by height and the boxes."""
         p = np.asarray(particles, np.float32)
@@ -601,16 +607,29 @@ def render_recordings_job(job: dict) -> None:
     r = FrameRenderer(drift, w, h, backend=job.get("renderer", "auto"), field=job["field"], camera=job["camera"])
     timing = {"renderer_init_s": time.perf_counter() - t0}
     frames_dir = Path(job["frames_dir"])
-    writer = Mp4Writer(job["mp4"], fps=job["fps"]) if ffmpeg_exe() else None
+    start = int(job.get("start", 0))  # a resumed job (`lhd demo`'s watchdog): frames before it are on disk
+    # a resumed job assembles the MP4 from all the PNGs at the end instead of streaming it
+    writer = Mp4Writer(job["mp4"], fps=job["fps"]) if ffmpeg_exe() and start == 0 else None
+    stall_at = int(os.environ.get("LHD_RENDER_STALL_AT", "-1"))  # test hook: hang once at this frame
     per_frame, n = [], 0
     recs = [(Recording.load(p), title) for p, title in job["recordings"]]
-    with tqdm(total=sum(len(rec) for rec, _ in recs), desc="rendering", unit="frame", file=sys.stderr) as bar:
+    with tqdm(total=sum(len(rec) for rec, _ in recs), initial=start, desc="rendering", unit="frame",
+              file=sys.stderr) as bar:
         for rec, title in recs:
             for fr in rec.frames:
+                if n < start:
+                    r.skip_frame(fr)
+                    n += 1
+                    continue
+                if n == stall_at and not (frames_dir / ".stalled").exists():
+                    (frames_dir / ".stalled").touch()
+                    time.sleep(3600)  # what Filament's offscreen renderer did now and then (docs/viewer.md)
                 t_f = time.perf_counter()
                 img = r.render_frame(fr, title=title, mpa_depth=rec.mpa_depth, capacity=job.get("capacity", 17500.0))
                 per_frame.append(time.perf_counter() - t_f)
-                Image.fromarray(img).save(frames_dir / f"frame_{n:05d}.png", compress_level=1)
+                tmp = frames_dir / ".frame.tmp.png"  # renamed when whole: a killed job leaves no half frame
+                Image.fromarray(img).save(tmp, compress_level=1)
+                os.replace(tmp, frames_dir / f"frame_{n:05d}.png")
                 if writer is not None:
                     writer.write(img)
                 n += 1

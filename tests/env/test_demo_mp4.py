@@ -32,3 +32,26 @@ def test_demo_refuses_unknown_field_naming_it(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["--field", "colour", "--out", str(tmp_path)])
     assert "'colour'" in capsys.readouterr().err
+
+
+def test_a_rendering_process_that_hangs_is_restarted_from_its_next_frame(tmp_path, monkeypatch, capsys):
+    """The watchdog (`render_with_watchdog`): a rendering process that writes no frame for --render-stall-s (here the
+    test hook LHD_RENDER_STALL_AT hangs it once at frame 1, as Filament's offscreen renderer did) is killed and
+    restarted from frame 1; the demo ends with every frame and the MP4 whole."""
+    monkeypatch.setenv("LHD_RENDER_STALL_AT", "1")  # the spawned renderer inherits it
+    out = tmp_path / "demo"
+    rc = main(["--config", "env_test", "--loadings", "1", "--max-duration", "0.5", "--frame-every", "4",
+               "--ma", "alc", "--positions", "edge", "--size", "320x180", "--camera", "follow",
+               "--out", str(out), "--render-stall-s", "10"])
+    assert rc == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["render_restarts"] == 1 and s["renderer_error"] is None
+    assert "restarting it from there" in capsys.readouterr().out
+    assert s["frames"] == 2 and len(list((out / "frames").glob("frame_*.png"))) == 2
+    assert mp4_frame_count(out / "demo.mp4") == 2 == s["mp4_frames"]
+
+
+def test_demo_refuses_a_bad_stall_time(tmp_path):
+    import pytest
+    with pytest.raises(SystemExit):
+        main(["--render-stall-s", "nan", "--out", str(tmp_path)])
