@@ -40,7 +40,7 @@ def main(argv: list[str]) -> int | None:
                    "else the ALC's edge rule)")
     p.add_argument("--frame-every", type=int, default=8, help="render a frame every N control steps (16 Hz)")
     p.add_argument("--size", default="800x450", help="frame size WxH")
-    p.add_argument("--render-stall-s", type=float, default=300.0,
+    p.add_argument("--render-stall-s", type=float, default=120.0,
                    help="restart the rendering process from its next frame when it writes none for this long")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--renderer", default="auto", choices=["auto", "open3d", "matplotlib"])
@@ -204,7 +204,7 @@ def main(argv: list[str]) -> int | None:
 RENDER_MAX_RESTARTS = 3
 
 
-def render_with_watchdog(job: dict, stall_s: float = 300.0, poll_s: float = 1.0) -> dict:
+def render_with_watchdog(job: dict, stall_s: float = 120.0, poll_s: float = 1.0) -> dict:
     """`render_recordings_job` in a spawned process, restarted from its next frame when it writes no frame for
     `stall_s` seconds. Open3D's offscreen Filament renderer on llvmpipe hung now and then inside a frame, spinning
     (23 Dec: twice in about five `make demo`s, after 5 and 8 of 76-77 frames, while the same recordings rendered alone
