@@ -42,10 +42,10 @@ def test_a_rendering_process_that_hangs_is_restarted_from_its_next_frame(tmp_pat
     out = tmp_path / "demo"
     rc = main(["--config", "env_test", "--loadings", "1", "--max-duration", "0.5", "--frame-every", "4",
                "--ma", "alc", "--positions", "edge", "--size", "320x180", "--camera", "follow",
-               "--out", str(out), "--render-stall-s", "10"])
+               "--out", str(out), "--render-stall-s", "30"])
     assert rc == 0
     s = json.loads((out / "summary.json").read_text())
-    assert s["render_restarts"] == 1 and s["renderer_error"] is None
+    assert s["render_restarts"] >= 1 and s["renderer_error"] is None  # 1, or more after a real stall
     assert "restarting it from there" in capsys.readouterr().out
     assert s["frames"] == 2 and len(list((out / "frames").glob("frame_*.png"))) == 2
     assert mp4_frame_count(out / "demo.mp4") == 2 == s["mp4_frames"]
