@@ -186,7 +186,8 @@ def main(argv: list[str]) -> int | None:
     timing["render_s"] = time.perf_counter() - t_r
     timing = {k: (round(v, 2) if isinstance(v, float) else {kk: round(vv, 3) for kk, vv in v.items()})
               for k, v in timing.items()}
-    summary = {"render_restarts": res.get("restarts", 0), "controller": name, "ma": ma_spec, "positions": pos_spec, "renderer": res["backend"], "renderer_error": res["error"],
+    summary = {"controller": name, "ma": ma_spec, "positions": pos_spec, "renderer": res["backend"], "renderer_error": res["error"],
+               "render_restarts": res.get("restarts", 0),
                "field": a.field, "camera": a.camera, "size": [w, h], "frames": frame, "mp4": mp4,
                "mp4_frames": mp4_frame_count(mp4) if mp4 else 0, "recordings": [str(p) for p in recorder.paths],
                "wall_s": round(time.perf_counter() - t0, 1), "timing": timing, "loadings": recs}
