@@ -33,6 +33,11 @@ class MaterialConfig:
     # a particle dilated beyond this volume ratio J is loose rock without a contact network:
     # its stress is zeroed and J held there [modelling shortcut: docs/soil_mpm.md, blow-ups]
     loose_volume_ratio: float = 3.0
+    # the elastic moduli of a dilated particle (J > 1) are divided by J (a Kirchhoff-rate law: the stiffness follows
+    # the density), so its wave speed stays the settled pile's, the one the CFL substep is chosen from; without it
+    # a particle at J carries sqrt(J) times that speed (a CFL number of 0.7 is unstable past J = 2.04: the blow-up
+    # of 23 Dec) [modelling shortcut: docs/soil_mpm.md, "Loose rock is softer"]
+    loose_softening: bool = True
     density: float = 2700.0              # kg/m^3 mean [paper]
     density_spread: float = 200.0        # kg/m^3 half-width of the uniform per-pile perturbation [paper]
 
@@ -44,6 +49,8 @@ class MaterialConfig:
         require(-1.0 < self.poisson_ratio < 0.5, f"material 'poisson_ratio' must be in (-1, 0.5), got {self.poisson_ratio}")
         require(0.0 < self.friction_angle_deg < 89.0, f"material 'friction_angle_deg' must be in (0, 89), got {self.friction_angle_deg}")
         require(self.cohesion >= 0, f"material 'cohesion' must be >= 0, got {self.cohesion}")
+        require(isinstance(self.loose_softening, bool),
+                f"material 'loose_softening' must be true or false, got {self.loose_softening!r}")
         require(self.loose_volume_ratio > 1.0, f"material 'loose_volume_ratio' must be > 1, got {self.loose_volume_ratio}")
         require(0.0 <= self.dilatancy_angle_deg <= self.friction_angle_deg,
                 f"material 'dilatancy_angle_deg' must be in [0, friction_angle_deg], got {self.dilatancy_angle_deg}")

@@ -156,6 +156,7 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
                              "the zone must hold the tool's contact shell and the soil around it")
         self.K = int(c.resolution.p2g_partitions)
         self.j_loose = float(c.material.loose_volume_ratio)
+        self.loose_soft = bool(c.material.loose_softening)
         E, P, G3 = self.E, self.P, (self.E, self.NX, self.NY, self.NZ)
 
         # --- particles

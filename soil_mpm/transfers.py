@@ -251,9 +251,14 @@ class TransferMixin:
         if tool and self.has_edge[None]:
             if self._edge_dist(e, xp) < self.edge_band:
                 coh *= self.pen_scale[e]
-        sg = update_stress(self.sig[e, p], nC, dt, self.lam[e], self.mu[e], self.model[e], self.sinphi[e],
-                           self.sinpsi[e], coh, self.tcut[e])
-        Jn = self.J[e, p] * (ti.Matrix.identity(ti.f32, 3) + dt * nC).determinant()
+        Jp = self.J[e, p]
+        soft = 1.0
+        if ti.static(self.loose_soft):
+            # a dilated particle's moduli / J: its wave speed stays the settled pile's (config: loose_softening)
+            soft = 1.0 / ti.max(Jp, 1.0)
+        sg = update_stress(self.sig[e, p], nC, dt, soft * self.lam[e], soft * self.mu[e], self.model[e],
+                           self.sinphi[e], self.sinpsi[e], coh, self.tcut[e])
+        Jn = Jp * (ti.Matrix.identity(ti.f32, 3) + dt * nC).determinant()
         if Jn > self.j_loose:
             # loose: dilated past material.loose_volume_ratio the rock has no contact network
             # and carries no stress; J held (else J sigma grows without bound on separating

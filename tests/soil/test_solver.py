@@ -433,6 +433,28 @@ def test_dilating_rock_past_the_loose_ratio_carries_no_stress_and_its_volume_is_
     assert np.abs(d["stress"][loose]).max() == 0.0
 
 
+def test_a_dilated_block_at_the_train_cfl_rests_quietly(fresh, block):
+    """The CFL 0.7 blow-up of 23 Dec (docs/soil_mpm.md, "Loose rock is softer"): a particle dilated to J carries
+    p_vol*J of stress on the nodes of a particle's mass, so its elastic wave speed is sqrt(J) times the settled
+    pile's, from which the substep is chosen; past J = 1/CFL^2 (2.04 at 0.7) the explicit update is unstable. An
+    elastic block at J = 2.6 (no yield: cohesion 1 GPa) dropped from rest onto the floor must stay quiet. Measured:
+    the grid speed stays at 0.10-0.20 m/s and falls with `material.loose_softening` (the moduli / J), and swings
+    between 0.4 and 5.0 m/s for the whole second without it."""
+    s = fresh
+    assert s.cfg.resolution.cfl >= 0.7  # the train preset's CFL number, the one that is unstable without the fix
+    s.set_sleeping(False)
+    s.set_material(0, cohesion=1e9, friction_angle_deg=50.0)
+    x = block(s, (1.4, -0.6, 0.0), (2.6, 0.6, 0.8), np.random.default_rng(0))
+    v = 0.01 * np.random.default_rng(1).standard_normal(x.shape)
+    s.set_particles(0, x, v, np.zeros((len(x), 3, 3)), np.full(len(x), 2.6))
+    speeds = []
+    for _ in range(40):
+        s.step(0.025)
+        speeds.append(float(s.max_grid_speed()[0]))
+    assert max(speeds) < 0.5, f"grid speed of a resting dilated block reached {max(speeds):.2f} m/s"
+    assert speeds[-1] < speeds[0]
+
+
 def test_an_env_set_aside_and_restored_runs_on_as_if_never_touched(fresh, block):
     """`env_snapshot` / `restore_env`: env 1 emptied and put back (what the coupled world does while it settles another
     env's pile) steps on to the same bits as the run that never set it aside, its merge timers and grid-speed record
