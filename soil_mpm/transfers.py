@@ -121,13 +121,9 @@ class TransferMixin:
                 self.zr[c, e, 0] = zlo
                 self.zr[c, e, 1] = zhi
         else:
-            # the same contiguous partitions as the fused loop: Taichi's default range-for hands the threads small
-            # interleaved chunks of the list, and neighbouring particles' rows (C, sig: 36 bytes each) then share
-            # cache lines written by both threads
-            ti.loop_config(block_dim=1, block_dim_adaptive=False, serialize=self.serial)  # one task a partition
-            for e, c in ti.ndrange(self.E, self.K):
-                lo, hi, pm = self._partition(e, c)
-                for k in range(lo, hi):
+            ti.loop_config(serialize=self.serial)
+            for e, k in ti.ndrange(self.E, self.nmax_act[None]):
+                if k < self.n_act[e]:
                     p = self.alist[e, k]
                     if self.state[e, p] != FAILED:
                         self._g2p(e, p, dt, zone_on)
