@@ -24,11 +24,12 @@ pile:
   shape: convex
   mass: 350000.0             # kg (about 25 loadings of 13 t)
 presets:
-  # CFL 0.7 on the train grid since 23 Dec (was 0.5): 1.4x the substep; the validation suite passes and the tuned
-  # ALC loads the same (+0.04 +- 0.09 t on 40 paired loadings); docs/soil_mpm.md, "A longer substep"
+  # CFL 0.8 on the train grid since 24 Dec (0.7 from 23 Dec, 0.5 before): 1.6x the CFL 0.5 substep; with dilated
+  # rock's moduli / J (material.loose_softening) the tuned ALC loads the same at 0.8 as at 0.7 (+0.09 +- 0.10 t,
+  # +0.03 MJ on 40 paired loadings) and the validation suite passes; docs/soil_mpm.md, "A longer substep"
   train:                     # about the paper's 0.32 m AGX terrain grid
-    resolution: {dx: 0.32, ppc: [2, 2, 2], cfl: 0.7, max_dt: 1.0e-2}
+    resolution: {dx: 0.32, ppc: [2, 2, 2], cfl: 0.8, max_dt: 1.0e-2}
   train_fast:                # train grid with half the particles (4 per cell, tetrahedral pattern)
-    resolution: {dx: 0.32, ppc: [2, 2, 2], lattice: checkerboard, cfl: 0.7, max_dt: 1.0e-2}
+    resolution: {dx: 0.32, ppc: [2, 2, 2], lattice: checkerboard, cfl: 0.8, max_dt: 1.0e-2}
   fidelity:
     resolution: {dx: 0.10, ppc: [2, 2, 2], cfl: 0.5, max_dt: 4.0e-3}

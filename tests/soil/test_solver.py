@@ -437,9 +437,10 @@ def test_a_dilated_block_at_the_train_cfl_rests_quietly(fresh, block):
     """The CFL 0.7 blow-up of 23 Dec (docs/soil_mpm.md, "Loose rock is softer"): a particle dilated to J carries
     p_vol*J of stress on the nodes of a particle's mass, so its elastic wave speed is sqrt(J) times the settled
     pile's, from which the substep is chosen; past J = 1/CFL^2 (2.04 at 0.7) the explicit update is unstable. An
-    elastic block at J = 2.6 (no yield: cohesion 1 GPa) dropped from rest onto the floor must stay quiet. Measured:
-    the grid speed stays at 0.10-0.20 m/s and falls with `material.loose_softening` (the moduli / J), and swings
-    between 0.4 and 5.0 m/s for the whole second without it."""
+    elastic block at J = 2.6 (no yield: cohesion 1 GPa) dropped from rest onto the floor must stay quiet. Measured
+    with `material.loose_softening` (the moduli / J): the grid speed stays at 0.10-0.27 m/s and falls, at CFL 0.7
+    and 0.8; without it, at 0.7 it swings between 0.4 and 5.0 m/s for the whole second, at 0.8 it reaches 77 m/s in
+    the second step (the guard's error)."""
     s = fresh
     assert s.cfg.resolution.cfl >= 0.7  # the train preset's CFL number, the one that is unstable without the fix
     s.set_sleeping(False)
