@@ -375,6 +375,9 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
         self._n_host[env] = n
         self.nmax_part[None] = max(self._n_host)
         self.removed_mass[env] = 0.0
+        # the grid-speed record was the replaced particles': left, it would shorten the next step's shared substep
+        # (an env emptied by its caller changed the other envs' first step: tests/env/test_coupled.py, unrendered)
+        self._vmax[env] = 0.0
         self.reset_errors(env)
         self.k_terrain_rebuild(env)
 
