@@ -28,8 +28,9 @@ def test_the_cfl_0p7_blowup_of_sequence_36_runs_through(tmp_path):
     """The 23 Dec ALC's 953-loading protocol on the CFL 0.7 world, sequence 36 (convex pile): its third loading
     (index 722) blew up 5.6 s in (grid speed 30 m/s) before the moduli of dilated rock were scaled by 1/J
     (`material.loose_softening`). Measured: with it off this run ends that loading as a soil error, after 9 859.1 and
-    10 975.6 kg in the first two, the recorded evaluation's masses to the bit; with it on all three load."""
-    recs = _run(36, 3, tmp_path)
+    10 975.6 kg in the first two, the recorded evaluation's masses to the bit (re-measured 24 Dec); with it on all
+    three load."""
+    recs = _run(36, 3, tmp_path, {"resolution": {"cfl": 0.7}})  # the world of the blow-up (the presets' 0.8 since 24 Dec)
     assert [r["index"] for r in recs] == [720, 721, 722]
     assert not any(r["sim_error"] for r in recs), [r.get("sim_error_message") for r in recs]
     assert all(r["mass"] > 5000.0 for r in recs)

@@ -10,8 +10,10 @@ from hrl.config import load_eval_config
 from hrl.evaluate import EvalSession, protocol_plan
 cfg = load_eval_config("configs/eval.yaml", {"ma": "alc:configs/alc_tuned_23dec.yaml", "positions": "random",
                                              "out_dir": "/tmp/blow/out", "progress": False,
-                                             **({"env": {"kwargs": {"overrides": {"soil_overrides": {"material": {"loose_softening": False}}}}}}
-                                                if sys.argv[3:4] == ["off"] else {})})
+                                             # the 23 Dec world of the blow-up: CFL 0.7 (the train presets' 0.8 since 24 Dec)
+                                             "env": {"kwargs": {"overrides": {"soil_overrides": {
+                                                 "resolution": {"cfl": 0.7},
+                                                 **({"material": {"loose_softening": False}} if sys.argv[3:4] == ["off"] else {})}}}}})
 seq = int(sys.argv[1]) if len(sys.argv) > 1 else 36
 upto = int(sys.argv[2]) if len(sys.argv) > 2 else 3
 item = protocol_plan(cfg)[seq]
