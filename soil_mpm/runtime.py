@@ -11,6 +11,8 @@ from __future__ import annotations
 import os
 import threading
 
+from . import affinity
+
 _lock = threading.Lock()
 _state: dict | None = None
 
@@ -77,12 +79,19 @@ def init(arch: str | None = None, threads: int | None = None, seed: int | None =
             base = os.environ["TI_OFFLINE_CACHE_FILE_PATH"].rstrip(os.sep)
             if os.path.basename(base) != CACHE_TAG:
                 os.environ["TI_OFFLINE_CACHE_FILE_PATH"] = os.path.join(base, CACHE_TAG)
+        serial = _serial_loops(arch, threads)
+        try:  # checked before ti.init, which runs once
+            want_pin = arch == "cpu" and not serial and affinity.enabled(threads)
+        except ValueError as e:  # a bad LHD_TI_PIN_THREADS
+            raise RuntimeConfigError(f"soil_mpm.runtime.init: {e}") from None
         from .taichi_frontend import install
         install()  # memoised front-end lookups: about half of a solver's compile time (docs/soil_mpm.md)
         ti.init(**kw)
+        # one pool worker per core: unpinned, the woken workers often share one core (soil_mpm/affinity.py)
+        pinned = affinity.pin_pool(threads) if want_pin else []
         _state = {"arch": arch, "threads": threads, "seed": seed, "debug": debug,
                   "advanced_optimization": bool(advanced_optimization),
-                  "serial_loops": _serial_loops(arch, threads)}
+                  "serial_loops": serial, "pinned_workers": len(pinned)}
         return dict(_state)
 
 

@@ -28,14 +28,18 @@ h = hashlib.sha256()
 for a in (act, f, d["x"], d["stress"], d["state"]):
     h.update(np.ascontiguousarray(a).tobytes())
 np.savez(sys.argv[4], act=act, f=f, x=d["x"])
-print("THREADS", rt["threads"], "MAXACT", int(act.max()), "HASH", h.hexdigest(), "SERIAL", int(rt["serial_loops"]))
+import os
+from soil_mpm import affinity
+cpus = sorted(tuple(sorted(os.sched_getaffinity(t))) for t in affinity.PINNED)
+print("THREADS", rt["threads"], "MAXACT", int(act.max()), "HASH", h.hexdigest(), "SERIAL", int(rt["serial_loops"]),
+      "PINNED", rt["pinned_workers"], "CPUS", repr(cpus).replace(" ", ""))
 '''
 
 
-def _run(threads: int, serial: int, tmp_path) -> tuple[str, dict]:
-    env = dict(os.environ, LHD_TI_THREADS=str(threads), LHD_TI_SERIAL_LOOPS=str(serial))
+def _run(threads: int, serial: int, tmp_path, pin: int = 1, pinned: list | None = None) -> tuple[str, dict]:
+    env = dict(os.environ, LHD_TI_THREADS=str(threads), LHD_TI_SERIAL_LOOPS=str(serial), LHD_TI_PIN_THREADS=str(pin))
     env.setdefault("TI_OFFLINE_CACHE_FILE_PATH", str(ROOT / ".cache" / "taichi"))
-    out_npz = tmp_path / f"dig_t{threads}_s{serial}.npz"
+    out_npz = tmp_path / f"dig_t{threads}_s{serial}_p{pin}.npz"
     out = subprocess.run([sys.executable, "-c", SCRIPT, str(ROOT), str(Path(__file__).parent), str(threads),
                           str(out_npz)], capture_output=True, text=True, env=env, timeout=600, cwd=str(ROOT))
     assert out.returncode == 0, out.stderr[-3000:]
@@ -43,11 +47,28 @@ def _run(threads: int, serial: int, tmp_path) -> tuple[str, dict]:
     parts = line.split()
     assert int(parts[1]) == threads and int(parts[3]) > 200, line  # the dig moved soil through the zone
     assert int(parts[7]) == serial, line
+    if pinned is not None:
+        pinned.extend([int(parts[9]), eval(parts[11])])
     return parts[5], dict(np.load(out_npz))
 
 
 def test_one_and_two_threads_give_the_same_dig_to_the_bit(tmp_path):
     assert _run(1, 0, tmp_path)[0] == _run(2, 0, tmp_path)[0]
+
+
+def test_two_threads_pin_one_pool_worker_per_core_and_keep_the_bits(tmp_path):
+    """soil_mpm/affinity.py: with two threads the runtime pins Taichi's two pool workers to two distinct CPUs (where
+    two are allowed), and the dig is the same to the bit as unpinned."""
+    info: list = []
+    h_pin = _run(2, 0, tmp_path, pin=1, pinned=info)[0]
+    if len(os.sched_getaffinity(0)) >= 2:
+        assert info[0] == 2, info
+        assert len(info[1]) == 2 and all(len(c) == 1 for c in info[1]) and info[1][0] != info[1][1], info
+    else:
+        assert info[0] == 0, info
+    off: list = []
+    assert _run(2, 0, tmp_path, pin=0, pinned=off)[0] == h_pin
+    assert off[0] == 0 and off[1] == [], off
 
 
 def test_serial_loops_reproduce_and_agree_with_the_parallel_schedule(tmp_path):
@@ -60,3 +81,14 @@ def test_serial_loops_reproduce_and_agree_with_the_parallel_schedule(tmp_path):
     fa, fb = np.asarray(a["f"]), np.asarray(b["f"])
     assert np.abs(fa - fb).max() <= 1e-3 * np.abs(fb).max() + 1e-6, (fa - fb)
     assert np.abs(a["x"] - b["x"]).max() < 1e-4  # m
+
+
+def test_a_bad_pin_setting_is_named_before_taichi_starts():
+    env = dict(os.environ, LHD_TI_PIN_THREADS="yes")
+    code = ("from soil_mpm import runtime\n"
+            "try:\n    runtime.init(threads=2)\nexcept runtime.RuntimeConfigError as e:\n    print('ERR', e)\n"
+            "print('STATE', runtime.settings())")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120,
+                         cwd=str(ROOT))
+    assert "ERR" in out.stdout and "LHD_TI_PIN_THREADS" in out.stdout, out.stdout + out.stderr[-2000:]
+    assert "STATE None" in out.stdout  # Taichi not started: a corrected call may still init

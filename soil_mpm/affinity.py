@@ -1,0 +1,80 @@
+"""Taichi's CPU thread pool, one worker pinned to each core (Linux).
+
+Why: Taichi's launcher hands every parallel loop to its pool and sleeps; the pool's workers sleep on a condition
+variable between loops. When the launcher wakes them, Linux's wake-affine placement puts the woken workers on the
+waker's core, and on this project's 2-core VMs the second core's worker then often never runs the loop: the first
+worker takes both tasks one after the other. Measured 24 Dec (`docs/data/affinity/handoff.py`, .txt): a loop of two
+tasks of about 330 us took 531 us of wall time unpinned (serial: 660), 372 us pinned; of 1.6 ms, 2.40 against 1.64 ms.
+Pinning is the usual remedy (OpenMP's OMP_PROC_BIND); Taichi has no setting for it, so the workers are found from
+outside: a short parallel burn on a pool of its own width, and the threads whose CPU time grew (the kernel's
+per-thread counters in /proc/self/task/*/schedstat) are the workers. Which worker runs which task never changes a
+result (the solver's loops write by task, and Taichi's tasks are the same whatever thread takes them), so the bits
+are the same pinned or not (tests/soil/test_threads.py).
+
+``LHD_TI_PIN_THREADS=0`` leaves the pool as it is. Off (a no-op) with one thread, where the solvers' loops run on the
+calling thread (`runtime._serial_loops`), where fewer CPUs are allowed than threads, and off Linux.
+"""
+import os
+import threading
+
+#: the thread ids `pin_pool` pinned in this process, in CPU order
+PINNED: list[int] = []
+
+#: the burn's length per worker: long enough (about 2-4 ms) that every worker takes part, short at start-up
+_BURN_ITERS = 150_000
+
+
+def _cpu_ns() -> dict[int, int]:
+    """Each thread of this process: its time on a CPU so far, ns (Linux's schedstat)."""
+    out = {}
+    for t in os.listdir("/proc/self/task"):
+        try:
+            with open(f"/proc/self/task/{t}/schedstat") as f:
+                out[int(t)] = int(f.read().split()[0])
+        except (OSError, ValueError, IndexError):
+            continue
+    return out
+
+
+def enabled(threads: int) -> bool:
+    """Whether `pin_pool` would pin: Linux, LHD_TI_PIN_THREADS not 0, 2+ threads and as many allowed CPUs."""
+    env = os.environ.get("LHD_TI_PIN_THREADS", "1")
+    if env not in ("0", "1"):
+        raise ValueError(f"soil_mpm.affinity: LHD_TI_PIN_THREADS must be 0 or 1, got {env!r}")
+    return (env == "1" and threads >= 2 and hasattr(os, "sched_setaffinity") and os.path.isdir("/proc/self/task")
+            and len(os.sched_getaffinity(0)) >= threads)
+
+
+def pin_pool(threads: int) -> list[int]:
+    """Pin the running Taichi CPU runtime's `threads` pool workers to distinct allowed CPUs (in order). Call after
+    ti.init(cpu_max_num_threads=threads). Returns the pinned thread ids ([] when `enabled` is false, or when the burn
+    did not find `threads` workers: then nothing is pinned)."""
+    if not enabled(threads):
+        return []
+    import taichi as ti
+    cpus = sorted(os.sched_getaffinity(0))
+    acc = ti.field(ti.f32, shape=threads)
+
+    @ti.kernel
+    def burn(n: ti.i32):
+        ti.loop_config(block_dim=1, block_dim_adaptive=False)  # one task a worker
+        for c in range(threads):
+            x = acc[c]
+            for _ in range(n):
+                x = ti.sin(x) * 0.5 + 0.25
+            acc[c] = x
+
+    burn(1)
+    me = threading.get_native_id()
+    for _ in range(3):  # a busy machine may leave a worker out of one burn
+        t0 = _cpu_ns()
+        burn(_BURN_ITERS)
+        t1 = _cpu_ns()
+        grew = sorted(((t1[t] - t0.get(t, 0), t) for t in t1 if t != me), reverse=True)
+        workers = [t for d, t in grew[:threads] if d > 0]
+        if len(workers) == threads:
+            for i, t in enumerate(workers):
+                os.sched_setaffinity(t, {cpus[i % len(cpus)]})
+            PINNED[:] = workers
+            return workers
+    return []
