@@ -144,8 +144,8 @@ class CoupledWorld:
         self._x_cache = None
         self._hm_cache: dict[int, Any] = {}
         self._mask_cache: dict[int, Any] = {}
+        self._scan_cache: dict[int, Any] = {}
         self._pos_cache: dict[int, np.ndarray] = {}
-        self._hm_state: dict[int, dict] = {}  # incremental heightmap per env (see _heightmap_update)
         self.prof = PhaseProfiler()  # per-phase timing, off by default (lhd bench env turns it on)
         self.last_substeps = 0
         self.soil_error: list[str | None] = [None] * self.n_envs  # set when the soil failed in an env
@@ -448,21 +448,21 @@ class CoupledWorld:
         return envs or [int(getattr(err, "env", 0))]
 
     # ------------------------------------------------------------------ measurements
-    # Per control step, for each env: one read of the particle positions (`_positions`, cached
-    # until the soil or the vehicle changes), the bucket's hull test on the particles inside the
-    # hull's world bounding box only (`_bucket_mask`, cached with the bucket pose it was computed
-    # at), and the heightmap updated in the columns whose particles moved or entered/left the
-    # bucket since it was last computed (`_hm_state`; equal to the full recomputation
-    # `heightmap_full`, tests/env/test_measure_incremental.py).
+    # Per control step, for each env: one pass of the soil solver over its particles on the device
+    # (`_surface_scan` -> `MPMSolver.column_tops`, cached with the bucket pose it was computed at): the
+    # heightmap of the particles outside the bucket's hull and the count inside it (the hull test on the
+    # particles inside the hull's world bounding box only); no particle is read back. Equal to the numpy
+    # recomputations `heightmap_full` and `loaded_mass_full` (tests/env/test_measure_incremental.py). The
+    # per-particle mask (`_bucket_mask`, numpy) is for the dump and the recordings.
     HULL_AABB_MARGIN = 1e-6  # m, around the hull's world bounding box (rounding of the frame change)
 
     def _invalidate(self):
-        """The soil or a vehicle changed: drop the per-step caches (not the incremental heightmap
-        state, which compares against the positions it last saw)."""
+        """The soil or a vehicle changed: drop the per-step caches."""
         self._x_cache = None
         self._pos_cache = {}
         self._hm_cache = {}
         self._mask_cache = {}
+        self._scan_cache = {}
 
     def _read_positions(self, i: int) -> np.ndarray:
         """Env i's particle positions (n, 3) from the solver: the one place the world reads them
@@ -529,10 +529,28 @@ class CoupledWorld:
             mask |= np.all(np.abs(p) <= np.asarray(part.half_extents, float) + margin, axis=1)
         return mask
 
+    def _surface_scan(self, i: int) -> tuple[np.ndarray, int]:
+        """(flat heightmap (n_hx * n_hy,), particles in the bucket's hull) of env i, computed on the device by one
+        pass over its particles (`MPMSolver.column_tops`: no readback of the particles); cached with the bucket
+        pose and particle state it was computed for (as `_bucket_mask`)."""
+        pos, quat = self.vehicles[i].bucket_pose()
+        pos, quat = np.asarray(pos, float), np.asarray(quat, float)
+        key = (tuple(pos), tuple(quat))
+        c = self._scan_cache.get(i)
+        if c is not None and c[0] == key:
+            return c[1]
+        R = quat_to_matrix(quat)
+        hw = pos + np.asarray(self.tool.hull_points, float) @ R.T
+        region = (pos, R, self.hull_eqs, hw.min(axis=0) - self.HULL_AABB_MARGIN, hw.max(axis=0) + self.HULL_AABB_MARGIN)
+        out = self.soil.column_tops(i, self.hx0, self.hy0, HEIGHTMAP_DX, self.n_hx, self.n_hy,
+                                    top=0.5 * self.p_spacing[2], region=region)
+        self._scan_cache[i] = (key, out)
+        return out
+
     def loaded_mass(self, i: int) -> float:
         if self.soil.particle_count(i) == 0:
             return 0.0
-        return float(self._bucket_mask(i).sum()) * self.soil.particle_mass(i)
+        return float(self._surface_scan(i)[1]) * self.soil.particle_mass(i)
 
     def loaded_mass_full(self, i: int) -> float:
         """`loaded_mass` by the hull test on every particle (the reference for the prefiltered one)."""
@@ -562,20 +580,19 @@ class CoupledWorld:
 
     def heightmap(self, i: int):
         """(h (nx, ny), x0, y0, dx): top of the particles outside the bucket per 0.32 m column
-        over the soil domain (x from the domain's open end to the face), 0 = floor. Updated
-        incrementally (only the columns whose particles changed since the last call); a fresh
-        array each control step."""
+        over the soil domain (x from the domain's open end to the face), 0 = floor; from the
+        device scan (`_surface_scan`); a fresh array each control step."""
         if i in self._hm_cache:
             return self._hm_cache[i]
         with self.prof("surface"):
-            h = self._heightmap_update(i).reshape(self.n_hx, self.n_hy).copy()
+            h = self._surface_scan(i)[0].reshape(self.n_hx, self.n_hy).copy()
         # vertices at column centres
         out = (h, self.hx0 + 0.5 * HEIGHTMAP_DX, self.hy0 + 0.5 * HEIGHTMAP_DX, HEIGHTMAP_DX)
         self._hm_cache[i] = out
         return out
 
     def heightmap_full(self, i: int):
-        """`heightmap` recomputed from every particle (the reference for the incremental one)."""
+        """`heightmap` recomputed in numpy from every particle read back (the reference for the device scan)."""
         hf = np.zeros(self.n_hx * self.n_hy)
         if self.soil.particle_count(i) > 0:
             x = self._positions(i)
@@ -589,51 +606,6 @@ class CoupledWorld:
         ix = np.clip(((x[:, 0] - self.hx0) / HEIGHTMAP_DX).astype(int), 0, self.n_hx - 1)
         iy = np.clip(((x[:, 1] - self.hy0) / HEIGHTMAP_DX).astype(int), 0, self.n_hy - 1)
         return ix * self.n_hy + iy
-
-    #: above this fraction of changed particles the heightmap is recomputed from all of them
-    HM_FULL_FRACTION = 0.3
-
-    def _heightmap_update(self, i: int) -> np.ndarray:
-        """Env i's flat heightmap, brought up to date from its state at the last call: the columns
-        holding (before or now) a particle whose position or in-bucket flag changed are recomputed
-        from the particles now in them; the rest are unchanged (same particles, same max)."""
-        ncol = self.n_hx * self.n_hy
-        half = 0.5 * self.p_spacing[2]
-        if self.soil.particle_count(i) == 0:
-            self._hm_state.pop(i, None)
-            return np.zeros(ncol)
-        x = self._positions(i)
-        inb = self._bucket_mask(i)
-        st = self._hm_state.get(i)
-        n = len(x)
-        if st is None or len(st["x"]) != n:
-            col = self._columns(x)
-            h = np.zeros(ncol)
-            out = ~inb
-            np.maximum.at(h, col[out], x[out, 2] + half)
-            self._hm_state[i] = {"x": x.copy(), "inb": inb.copy(), "col": col, "h": h}
-            return h
-        changed = np.flatnonzero((x != st["x"]).any(axis=1) | (inb != st["inb"]))
-        if len(changed) == 0:
-            return st["h"]
-        h, col = st["h"], st["col"]
-        if len(changed) > self.HM_FULL_FRACTION * n:
-            col[:] = self._columns(x)
-            h[:] = 0.0
-            out = ~inb
-            np.maximum.at(h, col[out], x[out, 2] + half)
-        else:
-            newcol = self._columns(x[changed])
-            cols = np.union1d(col[changed], newcol)
-            col[changed] = newcol
-            hit = np.zeros(ncol, dtype=bool)
-            hit[cols] = True
-            sel = np.flatnonzero(hit[col] & ~inb)
-            h[cols] = 0.0
-            np.maximum.at(h, col[sel], x[sel, 2] + half)
-        st["x"][changed] = x[changed]
-        st["inb"] = inb.copy()
-        return h
 
     def vehicle_boxes(self, i: int):
         return self.vehicles[i].vehicle_boxes()

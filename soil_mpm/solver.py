@@ -235,6 +235,7 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
             fast(self.k_zone_update)
         self._fk_readback, self._fk_tool_upload, self._fk_get_x = fast(self.k_readback), fast(self.k_tool_upload), \
             fast(self.k_get_x)
+        self._fk_column_tops = fast(self.k_column_tops)
 
         self._init_state()
 
@@ -415,6 +416,41 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
         for p in range(n):
             for a in ti.static(range(3)):
                 x[p, a] = self.x[e, p][a]
+
+    @ti.kernel
+    def k_column_tops(self, e: ti.i32, n: ti.i32, prm: ti.types.ndarray(), eqs: ti.types.ndarray(), nf: ti.i32,
+                      h: ti.types.ndarray(), cnt: ti.types.ndarray()):
+        """`column_tops` on the device: prm (f64) = region origin (3), rotation (9, row-major), world box lo (3) and
+        hi (3), column grid x0, y0, dx, nx, ny, top offset, tolerance; eqs (nf, 4) the region's half-spaces in its
+        own frame. h (nx * ny, f64) and cnt (1, i32) start at 0. In float64, in the operations' numpy order."""
+        ti.loop_config(serialize=self.serial)
+        for p in range(n):
+            xp = self.x[e, p].cast(ti.f64)
+            inside = 0
+            if (prm[12] <= xp[0] <= prm[15] and prm[13] <= xp[1] <= prm[16] and prm[14] <= xp[2] <= prm[17]):
+                d = xp - ti.Vector([prm[0], prm[1], prm[2]], ti.f64)
+                loc = ti.Vector([d[0] * prm[3 + j] + d[1] * prm[6 + j] + d[2] * prm[9 + j] for j in ti.static(range(3))],
+                                ti.f64)  # (x - origin) @ R
+                inside = 1
+                for f in range(nf):
+                    if loc[0] * eqs[f, 0] + loc[1] * eqs[f, 1] + loc[2] * eqs[f, 2] + eqs[f, 3] > prm[24]:
+                        inside = 0
+            if inside == 1:
+                if ti.static(self.serial):  # plain updates: a serial loop needs no (costly) atomics
+                    cnt[0] += 1
+                else:
+                    ti.atomic_add(cnt[0], 1)
+            else:
+                nx = ti.cast(prm[21], ti.i32)
+                ny = ti.cast(prm[22], ti.i32)
+                ix = ti.min(ti.max(ti.cast((xp[0] - prm[18]) / prm[20], ti.i32), 0), nx - 1)
+                iy = ti.min(ti.max(ti.cast((xp[1] - prm[19]) / prm[20], ti.i32), 0), ny - 1)
+                z = xp[2] + prm[23]
+                if ti.static(self.serial):
+                    if z > h[ix * ny + iy]:
+                        h[ix * ny + iy] = z
+                else:
+                    ti.atomic_max(h[ix * ny + iy], z)
 
     def reset(self) -> None:
         """Empty every environment and reset all solver-global state (grids, substep
@@ -828,6 +864,43 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
                "C": C[:n].astype(np.float64), "J": J[:n].astype(np.float64), "state": st[:n].copy()}
         out["mass"] = np.full(n, self.particle_mass(env))
         return out
+
+    def column_tops(self, env: int, x0: float, y0: float, dx: float, nx: int, ny: int, top: float = 0.0,
+                    region: tuple | None = None, tol: float = 1e-9) -> tuple[np.ndarray, int]:
+        """The soil's surface and a region's content on the device, without reading the particles back.
+
+        Returns (h, k): h (nx * ny,) float64, column (ix, iy) at ix * ny + iy, the highest particle z + `top` over
+        the particles in the column of size dx from (x0, y0) (particles beyond the grid count in its edge columns;
+        0 where none), leaving out the particles inside `region`; k the number of particles inside it. `region` =
+        (origin (3,), R (3, 3), eqs (F, 4), lo (3,), hi (3,)): a convex region whose half-spaces a.u + b <= tol hold
+        in its own frame, u = (x - origin) @ R, with a world box lo..hi around it (the particles outside the box
+        are not tested). Every particle counts, terrain and active. Float64, in numpy's order of operations."""
+        env = self._check_env(env)
+        nx, ny = int(nx), int(ny)
+        if not (dx > 0 and nx >= 1 and ny >= 1):
+            raise ValueError(f"column_tops: need dx > 0 and nx, ny >= 1, got dx={dx}, nx={nx}, ny={ny}")
+        h = np.zeros(nx * ny, np.float64)
+        cnt = np.zeros(1, np.int32)
+        n = self._n_host[env]
+        if n == 0:
+            return h, 0
+        prm = np.zeros(25, np.float64)
+        if region is None:
+            eqs = np.zeros((1, 4), np.float64)
+            prm[12:15], prm[15:18] = np.inf, -np.inf  # an empty box: no particle is tested
+        else:
+            origin, R, eqs, lo, hi = region
+            eqs = np.ascontiguousarray(eqs, np.float64)
+            if eqs.ndim != 2 or eqs.shape[1] != 4 or len(eqs) == 0:
+                raise ValueError(f"column_tops: region half-spaces must be (F >= 1, 4), got {eqs.shape}")
+            prm[0:3] = np.asarray(origin, np.float64)
+            prm[3:12] = np.asarray(R, np.float64).reshape(9)
+            prm[12:15], prm[15:18] = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+        prm[18:25] = (x0, y0, dx, nx, ny, top, tol)
+        if not np.all(np.isfinite(prm[18:25])) or not np.all(np.isfinite(eqs)):
+            raise ValueError("column_tops: NaN or inf in the grid, offset, tolerance or half-spaces")
+        self._fk_column_tops(env, n, prm, eqs, len(eqs), h, cnt)
+        return h, int(cnt[0])
 
     def positions(self, env: int) -> np.ndarray:
         """(n, 3) positions of env's particles (float64), the cheap query for measurements."""

@@ -2,9 +2,10 @@
 same as before they were introduced (issue 11).
 
 One ALC loading on the small pile of configs/env_test.yaml (convex, seed 0, target y = 0). At
-every control step: the bucket's hull mass (hull test on the particles inside the hull's
-bounding box only) equals the hull test on every particle; the incrementally updated heightmap
-equals the one recomputed from every particle; the depth image and lidar from the layered scene
+every control step: the bucket's hull mass and the heightmap from the soil solver's device scan
+(`MPMSolver.column_tops`, since 24 Dec; an incremental numpy update before: the hull test on the
+particles inside the hull's bounding box only, the column tops of the rest) equal the numpy
+recomputation from every particle read back; the prefiltered per-particle mask equals the full one; the depth image and lidar from the layered scene
 (drift built once, soil rebuilt only when the surface changed) equal those of the single scene
 rebuilt from scratch. A dump (the reset after the loading) changes the particle count; the
 heightmap after it is checked too.
@@ -68,7 +69,7 @@ def test_alc_loading_fast_measurements_equal_full_and_match_reference(env):
             _check_step(env, obs)
         if te or tr:
             break
-    assert max(masses) > 1000.0, "the loading must have dug (the incremental paths were exercised)"
+    assert max(masses) > 1000.0, "the loading must have dug (the fast paths were exercised)"
     assert not info["failure"]
     assert abs(info["mass"] - REF["mass"]) <= TOL["mass_rel"] * REF["mass"], info["mass"]
     assert abs(info["duration"] - REF["duration"]) <= TOL["duration_s"], info["duration"]

@@ -168,3 +168,49 @@ def test_the_activation_scan_skips_no_terrain_in_the_zone(fresh, block):
             f"step {_}: the zone's world box {zlo}..{zhi} misses a corner of {world.min(0)}..{world.max(0)}"
     assert checks >= 5, f"only {checks} steps held a check substep"
     assert inside_seen > 1000, "the zone held almost no soil: the test shows nothing"
+
+
+def test_column_tops_on_the_device_equal_numpy_over_terrain_and_active_soil(fresh, block):
+    """MPMSolver.column_tops (the coupled world's per-step heightmap and hull count): after part of a dig, with
+    terrain and active particles, the count inside a rotated box region and the column tops of the particles outside
+    it equal the numpy computation on the exported positions, to the bit; a region that holds nothing and no region
+    give the plain column tops; bad grids are refused."""
+    from soil_mpm.measure import hull_halfspaces
+    from lhd_common.geometry import quat_to_matrix
+    s = fresh
+    _settled_bed(s, block)
+    b = make_bucket(width=1.2, depth=0.8, height=0.6, thickness=0.05)
+    s.set_tool_geometry(b)
+    s.set_tool_state([0.9, 0.0, 0.06], [0, 0, 0, 1], [1.2, 0, 0], env=0)
+    for _ in range(16):
+        s.step(1.0 / 64)
+    d = s.export(0)
+    x = d["x"]
+    assert 0 < int((d["state"] == ASLEEP).sum()) < len(x)  # both terrain and active particles
+    half = np.array([0.5, 0.35, 0.3])
+    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
+    eqs = hull_halfspaces(corners)
+    q = np.array([0.0, np.sin(0.2), 0.0, np.cos(0.2)])  # 23 deg about y
+    R = quat_to_matrix(q)
+    origin = np.array([1.6, 0.05, 0.3])
+    world = origin + corners @ R.T
+    region = (origin, R, eqs, world.min(axis=0) - 1e-6, world.max(axis=0) + 1e-6)
+    x0, y0, dxc, nx, ny, top = 0.3, -0.7, 0.32, 12, 5, 0.05
+    h, k = s.column_tops(0, x0, y0, dxc, nx, ny, top=top, region=region)
+    inside = np.all(((x - origin) @ R) @ eqs[:, :3].T + eqs[:, 3] <= 1e-9, axis=1)
+    assert 20 < k == int(inside.sum()) < len(x)
+    ix = np.clip(((x[:, 0] - x0) / dxc).astype(int), 0, nx - 1)
+    iy = np.clip(((x[:, 1] - y0) / dxc).astype(int), 0, ny - 1)
+    ref = np.zeros(nx * ny)
+    np.maximum.at(ref, (ix * ny + iy)[~inside], x[~inside, 2] + top)
+    assert np.array_equal(h, ref)
+    full = np.zeros(nx * ny)
+    np.maximum.at(full, ix * ny + iy, x[:, 2] + top)
+    h0, k0 = s.column_tops(0, x0, y0, dxc, nx, ny, top=top)
+    assert k0 == 0 and np.array_equal(h0, full) and not np.array_equal(h, full)
+    far = (origin + 50.0, R, eqs, world.min(axis=0) + 50.0, world.max(axis=0) + 50.0)
+    assert np.array_equal(s.column_tops(0, x0, y0, dxc, nx, ny, top=top, region=far)[0], full)
+    with pytest.raises(ValueError, match="column_tops"):
+        s.column_tops(0, x0, y0, 0.0, nx, ny)
+    with pytest.raises(ValueError, match="NaN"):
+        s.column_tops(0, np.nan, y0, dxc, nx, ny)
