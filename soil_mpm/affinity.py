@@ -3,8 +3,9 @@
 Why: Taichi's launcher hands every parallel loop to its pool and sleeps; the pool's workers sleep on a condition
 variable between loops. When the launcher wakes them, Linux's wake-affine placement puts the woken workers on the
 waker's core, and on this project's 2-core VMs the second core's worker then often never runs the loop: the first
-worker takes both tasks one after the other. Measured 24 Dec (`docs/data/affinity/handoff.py`, .txt): a loop of two
-tasks of about 330 us took 531 us of wall time unpinned (serial: 660), 372 us pinned; of 1.6 ms, 2.40 against 1.64 ms.
+worker takes both tasks one after the other. Measured 24 Dec (`docs/data/affinity/handoff.py`, .txt, two runs of
+each): a loop of two tasks of about 210 us took 361-421 us of wall time unpinned (their CPU: 420-475 us), 231-254 us
+pinned; of about 0.93 ms, 1.35-1.56 against 0.995-1.01 ms.
 Pinning is the usual remedy (OpenMP's OMP_PROC_BIND); Taichi has no setting for it, so the workers are found from
 outside: a short parallel burn on a pool of its own width, and the threads whose CPU time grew (the kernel's
 per-thread counters in /proc/self/task/*/schedstat) are the workers. Which worker runs which task never changes a
@@ -45,25 +46,32 @@ def enabled(threads: int) -> bool:
             and len(os.sched_getaffinity(0)) >= threads)
 
 
+def burn_kernel(tasks: int):
+    """A Taichi kernel burn(n) of one parallel loop of `tasks` tasks (one a worker), each n iterations of scalar
+    arithmetic (about 16 ns each here): the probe of the pool's workers (and of docs/data/affinity/handoff.py)."""
+    import taichi as ti
+    acc = ti.field(ti.f32, shape=tasks)
+
+    @ti.kernel
+    def burn(n: ti.i32):
+        ti.loop_config(block_dim=1, block_dim_adaptive=False)  # one task a worker
+        for c in range(tasks):
+            x = acc[c]
+            for _ in range(n):
+                x = ti.sin(x) * 0.5 + 0.25
+            acc[c] = x
+
+    return burn
+
+
 def pin_pool(threads: int) -> list[int]:
     """Pin the running Taichi CPU runtime's `threads` pool workers to distinct allowed CPUs (in order). Call after
     ti.init(cpu_max_num_threads=threads). Returns the pinned thread ids ([] when `enabled` is false, or when the burn
     did not find `threads` workers: then nothing is pinned)."""
     if not enabled(threads):
         return []
-    import taichi as ti
     cpus = sorted(os.sched_getaffinity(0))
-    acc = ti.field(ti.f32, shape=threads)
-
-    @ti.kernel
-    def burn(n: ti.i32):
-        ti.loop_config(block_dim=1, block_dim_adaptive=False)  # one task a worker
-        for c in range(threads):
-            x = acc[c]
-            for _ in range(n):
-                x = ti.sin(x) * 0.5 + 0.25
-            acc[c] = x
-
+    burn = burn_kernel(threads)
     burn(1)
     me = threading.get_native_id()
     for _ in range(3):  # a busy machine may leave a worker out of one burn

@@ -9,21 +9,10 @@ import time
 os.environ["LHD_TI_PIN_THREADS"] = "1" if sys.argv[1] == "pin" else "0"
 from soil_mpm import runtime  # noqa: E402
 
+from soil_mpm.affinity import burn_kernel  # noqa: E402
+
 rt = runtime.init(threads=2)
-import taichi as ti  # noqa: E402
-
-a = ti.field(ti.f32, shape=2)
-
-
-@ti.kernel
-def par(n: ti.i32):
-    ti.loop_config(block_dim=1, block_dim_adaptive=False)
-    for c in range(2):
-        x = a[c]
-        for _ in range(n):
-            x = ti.sin(x) * 1.0001 + 0.1
-        a[c] = x
-
+par = burn_kernel(2)  # one parallel loop of two tasks
 
 par(10)
 t = time.perf_counter()
