@@ -74,9 +74,9 @@ def pin_pool(threads: int) -> list[int]:
     burn = burn_kernel(threads)
     burn(1)
     me = threading.get_native_id()
-    for _ in range(3):  # a busy machine may leave a worker out of one burn
+    for attempt in range(3):  # a busy machine may leave a worker out of a burn: then a longer one
         t0 = _cpu_ns()
-        burn(_BURN_ITERS)
+        burn(_BURN_ITERS * 4 ** attempt)
         t1 = _cpu_ns()
         grew = sorted(((t1[t] - t0.get(t, 0), t) for t in t1 if t != me), reverse=True)
         workers = [t for d, t in grew[:threads] if d > 0]
