@@ -13,7 +13,7 @@ result (the solver's loops write by task, and Taichi's tasks are the same whatev
 are the same pinned or not (tests/soil/test_threads.py).
 
 ``LHD_TI_PIN_THREADS=0`` leaves the pool as it is. Off (a no-op) with one thread, where the solvers' loops run on the
-calling thread (`runtime._serial_loops`), where fewer CPUs are allowed than threads, and off Linux.
+calling thread (`runtime._serial_loops`), where the threads are not one for each allowed CPU, and off Linux.
 """
 import os
 import threading
@@ -38,12 +38,14 @@ def _cpu_ns() -> dict[int, int]:
 
 
 def enabled(threads: int) -> bool:
-    """Whether `pin_pool` would pin: Linux, LHD_TI_PIN_THREADS not 0, 2+ threads and as many allowed CPUs."""
+    """Whether `pin_pool` would pin: Linux, LHD_TI_PIN_THREADS not 0, and 2+ threads, one for each allowed CPU. With
+    fewer threads than CPUs nothing is pinned: processes that each pinned to the first CPUs would leave the others
+    idle."""
     env = os.environ.get("LHD_TI_PIN_THREADS", "1")
     if env not in ("0", "1"):
         raise ValueError(f"soil_mpm.affinity: LHD_TI_PIN_THREADS must be 0 or 1, got {env!r}")
     return (env == "1" and threads >= 2 and hasattr(os, "sched_setaffinity") and os.path.isdir("/proc/self/task")
-            and len(os.sched_getaffinity(0)) >= threads)
+            and len(os.sched_getaffinity(0)) == threads)
 
 
 def burn_kernel(tasks: int):
@@ -65,7 +67,7 @@ def burn_kernel(tasks: int):
 
 
 def pin_pool(threads: int) -> list[int]:
-    """Pin the running Taichi CPU runtime's `threads` pool workers to distinct allowed CPUs (in order). Call after
+    """Pin the running Taichi CPU runtime's `threads` pool workers one to each allowed CPU (in order). Call after
     ti.init(cpu_max_num_threads=threads). Returns the pinned thread ids ([] when `enabled` is false, or when the burn
     did not find `threads` workers: then nothing is pinned)."""
     if not enabled(threads):
@@ -74,15 +76,35 @@ def pin_pool(threads: int) -> list[int]:
     burn = burn_kernel(threads)
     burn(1)
     me = threading.get_native_id()
-    for attempt in range(3):  # a busy machine may leave a worker out of a burn: then a longer one
+
+    def grown(n: int) -> list[tuple[int, int]]:  # (CPU ns gained, thread id) over a burn of n, largest first
         t0 = _cpu_ns()
-        burn(_BURN_ITERS * 4 ** attempt)
+        burn(n)
         t1 = _cpu_ns()
-        grew = sorted(((t1[t] - t0.get(t, 0), t) for t in t1 if t != me), reverse=True)
-        workers = [t for d, t in grew[:threads] if d > 0]
-        if len(workers) == threads:
+        return sorted(((t1[t] - t0.get(t, 0), t) for t in t1 if t != me), reverse=True)
+
+    def balanced(top: list[tuple[int, int]]) -> bool:  # each took about one task (a worker that took two, or a
+        return len(top) == threads and top[-1][0] > 0.3 * top[0][0]  # thread that only woke, fails this)
+
+    for attempt in range(4):  # a busy machine may leave a worker out of a burn: then a longer one
+        n = _BURN_ITERS * 4 ** min(attempt, 2)
+        top = grown(n)[:threads]
+        if not balanced(top):
+            continue
+        workers = [t for _, t in top]
+        try:
             for i, t in enumerate(workers):
                 os.sched_setaffinity(t, {cpus[i % len(cpus)]})
+        except OSError:  # a thread that has exited since (not a worker)
+            workers = []
+        # check: pinned, the same threads share a burn evenly; a thread that was busy by chance (one of Taichi's
+        # own background threads) would not
+        if workers and balanced([(d, t) for d, t in grown(n) if t in workers]):
             PINNED[:] = workers
             return workers
+        for t in workers:  # undo and try again
+            try:
+                os.sched_setaffinity(t, set(cpus))
+            except OSError:
+                pass
     return []

@@ -58,10 +58,10 @@ def test_one_and_two_threads_give_the_same_dig_to_the_bit(tmp_path):
 
 def test_two_threads_pin_one_pool_worker_per_core_and_keep_the_bits(tmp_path):
     """soil_mpm/affinity.py: with two threads the runtime pins Taichi's two pool workers to two distinct CPUs (where
-    two are allowed), and the dig is the same to the bit as unpinned."""
+    exactly two are allowed, as on this project's machines), and the dig is the same to the bit as unpinned."""
     info: list = []
     h_pin = _run(2, 0, tmp_path, pin=1, pinned=info)[0]
-    if len(os.sched_getaffinity(0)) >= 2:
+    if len(os.sched_getaffinity(0)) == 2:  # one thread per allowed CPU: pinned (else left to the OS)
         assert info[0] == 2, info
         assert len(info[1]) == 2 and all(len(c) == 1 for c in info[1]) and info[1][0] != info[1][1], info
     else:
