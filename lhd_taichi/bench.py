@@ -133,6 +133,10 @@ def main_env(argv: list[str]) -> int:
                          "particles": int(env.world.soil.particle_count(0)),
                          "substeps_per_control": env.world.last_substeps,
                          "phases_ms": _phases(env.world.prof, a.steps, wall)}
+        from soil_mpm import runtime
+        rt = runtime.settings() or {}
+        out["single"]["taichi_threads"] = rt.get("threads")
+        out["single"]["pinned_workers"] = rt.get("pinned_workers", 0)  # soil_mpm/affinity.py
         _log("single:", out["single"])
         env.close()
     if "batched" in modes and a.num_envs > 1:

@@ -124,7 +124,7 @@ def run(preset: str = "train", seconds: float = 2.0, speed: float = 1.6, n_envs:
         "substeps_per_s_wall": round(subs / wall, 1), "substep_dt": round(seconds / subs, 6),
         "simulated_s": seconds, "step_s": round(step, 6), "wall_s": round(wall, 3), "cpu_s": round(r["cpu"], 3),
         "cpu_utilisation": round(r["cpu"] / wall, 2), "tool_speed": speed,
-        "threads": rt["threads"], "setup_s": round(setup_s, 2), "compile_s": round(r["compile_s"], 2),
+        "threads": rt["threads"], "pinned_workers": rt.get("pinned_workers", 0), "setup_s": round(setup_s, 2), "compile_s": round(r["compile_s"], 2),
         "zone": bool(sleep), "zone_margin_m": cfg.sleep.zone_margin, "dx": cfg.resolution.dx,
         "youngs_modulus": cfg.material.youngs_modulus, "cfl": cfg.resolution.cfl,
         "substep_schedule": cfg.resolution.substep_schedule,
