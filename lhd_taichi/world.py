@@ -494,24 +494,28 @@ class CoupledWorld:
             return inside_hull(local, self.hull_eqs)
         return self._bucket_mask(i)
 
-    def _hull_region(self, i: int) -> tuple[tuple, tuple]:
-        """(cache key, region) of env i's bucket hull at its current pose: region = (bucket origin, rotation R, the
-        hull's half-spaces in the bucket frame, its world bounding box lo, hi grown by HULL_AABB_MARGIN)."""
+    def _bucket_key(self, i: int) -> tuple:
+        """Env i's bucket pose as a cache key ((pos), (quat)) of the per-step measurement caches."""
         pos, quat = self.vehicles[i].bucket_pose()
-        pos, quat = np.asarray(pos, float), np.asarray(quat, float)
+        return tuple(float(v) for v in pos), tuple(float(v) for v in quat)
+
+    def _hull_region(self, key: tuple) -> tuple:
+        """The bucket hull at the pose `key` (`_bucket_key`): (bucket origin, rotation R, the hull's half-spaces in the
+        bucket frame, its world bounding box lo, hi grown by HULL_AABB_MARGIN)."""
+        pos, quat = np.asarray(key[0]), np.asarray(key[1])
         R = quat_to_matrix(quat)
         hw = pos + np.asarray(self.tool.hull_points, float) @ R.T
-        return ((tuple(pos), tuple(quat)),
-                (pos, R, self.hull_eqs, hw.min(axis=0) - self.HULL_AABB_MARGIN, hw.max(axis=0) + self.HULL_AABB_MARGIN))
+        return pos, R, self.hull_eqs, hw.min(axis=0) - self.HULL_AABB_MARGIN, hw.max(axis=0) + self.HULL_AABB_MARGIN
 
     def _bucket_mask(self, i: int) -> np.ndarray:
         """(n,) bool: env i's particles inside the bucket's hull. The hull test (`inside_hull`)
         runs on the particles inside the hull's world-frame bounding box only; cached with the
         bucket pose and particle state it was computed for."""
-        key, (pos, R, _, lo, hi) = self._hull_region(i)
+        key = self._bucket_key(i)
         c = self._mask_cache.get(i)
         if c is not None and c[0] == key:
             return c[1]
+        pos, R, _, lo, hi = self._hull_region(key)
         x = self._positions(i)
         cand = np.flatnonzero((x[:, 0] >= lo[0]) & (x[:, 0] <= hi[0]))
         if len(cand):
@@ -537,12 +541,12 @@ class CoupledWorld:
         """(flat heightmap (n_hx * n_hy,), particles in the bucket's hull) of env i, computed on the device by one
         pass over its particles (`MPMSolver.column_tops`: no readback of the particles); cached with the bucket
         pose and particle state it was computed for (as `_bucket_mask`)."""
-        key, region = self._hull_region(i)
+        key = self._bucket_key(i)
         c = self._scan_cache.get(i)
         if c is not None and c[0] == key:
             return c[1]
         out = self.soil.column_tops(i, self.hx0, self.hy0, HEIGHTMAP_DX, self.n_hx, self.n_hy,
-                                    top=0.5 * self.p_spacing[2], region=region)
+                                    top=0.5 * self.p_spacing[2], region=self._hull_region(key))
         self._scan_cache[i] = (key, out)
         return out
 

@@ -21,7 +21,7 @@ import threading
 #: the thread ids `pin_pool` pinned in this process, in CPU order
 PINNED: list[int] = []
 
-#: the burn's length per worker: long enough (about 2-4 ms) that every worker takes part, short at start-up
+#: the burn's length per worker: long enough (about 1.4 ms, 4x and 16x on retries) that every worker takes part
 _BURN_ITERS = 150_000
 
 
@@ -50,7 +50,7 @@ def enabled(threads: int) -> bool:
 
 def burn_kernel(tasks: int):
     """A Taichi kernel burn(n) of one parallel loop of `tasks` tasks (one a worker), each n iterations of scalar
-    arithmetic (about 16 ns each here): the probe of the pool's workers (and of docs/data/affinity/handoff.py)."""
+    arithmetic (about 9 ns each here): the probe of the pool's workers (and of docs/data/affinity/handoff.py)."""
     import taichi as ti
     acc = ti.field(ti.f32, shape=tasks)
 

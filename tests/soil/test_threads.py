@@ -6,6 +6,7 @@ thread count once per process, hence the subprocesses.
 With `LHD_TI_SERIAL_LOOPS=1` a one-thread run serialises the kernels' loops (`soil_mpm.runtime._serial_loops`):
 the same iterations in the same order, but compiled as serial code, so LLVM may round a few operations
 differently; the dig then agrees with the parallel schedule's to rounding, and is itself reproducible."""
+import ast
 import os
 import subprocess
 import sys
@@ -48,7 +49,7 @@ def _run(threads: int, serial: int, tmp_path, pin: int = 1, pinned: list | None 
     assert int(parts[1]) == threads and int(parts[3]) > 200, line  # the dig moved soil through the zone
     assert int(parts[7]) == serial, line
     if pinned is not None:
-        pinned.extend([int(parts[9]), eval(parts[11])])
+        pinned.extend([int(parts[9]), ast.literal_eval(parts[11])])
     return parts[5], dict(np.load(out_npz))
 
 

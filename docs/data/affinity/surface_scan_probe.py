@@ -25,7 +25,6 @@ for k in range(64 + 48):
         tm("numpy: heightmap_full", lambda: w.heightmap_full(0))
 for k, v in T.items():
     print(f"{k:40s} median {np.median(v):.3f} ms")
-import time
 from lhd_common.geometry import quat_to_matrix
 pos, quat = w.vehicles[0].bucket_pose(); pos = np.asarray(pos, float); R = quat_to_matrix(np.asarray(quat, float))
 hw = pos + np.asarray(w.tool.hull_points, float) @ R.T

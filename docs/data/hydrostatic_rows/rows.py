@@ -27,9 +27,7 @@ zn = z[near]; sn = szz[near]
 order = np.argsort(zn); zs = zn[order]; ss = sn[order]
 breaks = np.flatnonzero(np.diff(zs) > 0.01) + 1
 rows = np.split(np.arange(len(zs)), breaks)
-pm = s.particle_mass(0); area = 1.6 * 2 * 0.05 if False else None
 print("rows", len(rows))
-prev = None
 for rw in rows:
     zc = zs[rw].mean(); sc = ss[rw].mean()
     print("  row z %.4f n %3d sigma %.0f  spread %.3f  layer %d" % (zc, len(rw), sc, zs[rw].std(), int(np.floor((zc - s.origin[2]) / 0.1 + 1e-6))))
