@@ -26,6 +26,7 @@ from .config import PILE_SHAPES, EnvConfig
 from .measurements import SCALAR_NAMES, Measurements
 from .profiling import profiler_of
 from .rewards import ma_step_terms, mpa_reward, pile_edge_spread, r_p
+from .raycast import boxes_array
 from .sensors import DepthCamera, FrameStacker, Lidar, Scene, SceneCache, boxes_mesh, heightmap_mesh
 
 N_SCALARS = len(SCALAR_NAMES)
@@ -82,8 +83,8 @@ class LoadingCore:
         self.world = world
         self.i = index
         self.drift_mesh = drift_mesh
-        self.scene_cache = SceneCache(drift_mesh)
-        self.layered_scene = True  # False: the reference Scene rebuilt every frame
+        self.scene_cache = SceneCache(drift_mesh, getattr(world, "drift", None))  # the mesh is world.drift's (envs._drift_mesh)
+        self.heightfield_scene = True  # False: the reference Open3D Scene rebuilt every frame
         self.ma_cam = DepthCamera(cfg.ma_camera, cfg.depth_dtype)
         self.mpa_cam = DepthCamera(cfg.mpa_camera, cfg.depth_dtype)
         self.lidar = Lidar(cfg.lidar)
@@ -191,19 +192,20 @@ class LoadingCore:
         return m.scalars(self.target_y) * self.scale
 
     def scene(self, with_vehicle: bool = True):
-        """This step's ray-casting scene (drift + soil surface, + the vehicle's boxes): a
-        `LayeredScene` from the env's `SceneCache` (the drift built once, the soil only when the
-        heightmap changed), or with `layered_scene = False` the single `Scene` rebuilt from
-        scratch (the reference; same images)."""
+        """This step's ray-casting scene (drift + soil surface, + the vehicle's boxes): a `HeightfieldScene` from
+        the env's `SceneCache` (the drift's BVH built once; the soil and the boxes cast on the Taichi runtime), or
+        with `heightfield_scene = False` the single Open3D `Scene` rebuilt from scratch (the reference; the same
+        images up to float32 rounding)."""
         hm = self.world.heightmap(self.i)
-        veh = None
+        boxes = None
         if with_vehicle:
             cam_pos, _ = self.ma_cam.pose(self.last_m.front_pos, self.last_m.front_yaw)
-            veh = boxes_mesh(self.world.vehicle_boxes(self.i), exclude_point=cam_pos)
-        if not self.layered_scene:
+            boxes = self.world.vehicle_boxes(self.i)
+        if not self.heightfield_scene:
             h, x0, y0, dx = hm
+            veh = boxes_mesh(boxes, exclude_point=cam_pos) if with_vehicle else None
             return Scene(self.drift_mesh, heightmap_mesh(h, x0, y0, dx), veh)
-        return self.scene_cache.scene(hm, veh)
+        return self.scene_cache.scene(hm, boxes_array(boxes, exclude_point=cam_pos) if with_vehicle else None)
 
     def unrendered_zero(self, key: str) -> np.ndarray:
         """What an unrendered part (cfg.unrendered) reads: zeros of its space, a fresh copy each step."""

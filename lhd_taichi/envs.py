@@ -32,6 +32,7 @@ from gymnasium import spaces
 from .config import UNRENDERABLE, EnvConfig, load_env_config
 from .core import N_SCALARS, LoadingCore
 from .measurements import Measurements
+from .sensors import DRIFT_N_ARC
 
 
 def _image_space(shape, dtype: str) -> spaces.Box:
@@ -46,7 +47,7 @@ def _make_world(cfg: EnvConfig, n_envs: int, seed: int | None):
 
 
 def _drift_mesh(world):
-    v, t = world.drift.mesh(n_arc=16)
+    v, t = world.drift.mesh(n_arc=DRIFT_N_ARC)
     return v.astype(np.float32), t.astype(np.uint32)
 
 

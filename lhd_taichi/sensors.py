@@ -1,9 +1,10 @@
-"""Sensors: depth cameras and the 1D lidar by CPU ray casting (Open3D RaycastingScene), and the
-frame stacker for the scalar observations.
+"""Sensors: depth cameras and the 1D lidar by CPU ray casting, and the frame stacker for the scalar observations.
 
-The scene is rebuilt every control step from three triangle meshes: the drift's inner surface
-(`lhd_common.drift`), the soil surface (a heightmap from soil_mpm turned into a triangle mesh,
-`heightmap_mesh`) and, for the cameras, the loader's collision boxes (`boxes_mesh`). A depth
+A frame's scene has three parts: the drift's inner surface (`lhd_common.drift`, an Open3D RaycastingScene built
+once), the soil surface (a heightmap from soil_mpm: the triangle mesh `heightmap_mesh`) and, for the cameras, the
+loader's collision boxes. The env renders with `HeightfieldScene`, which casts the soil and the boxes on the Taichi
+runtime (`lhd_taichi.raycast`: no BVH rebuilt every frame); `Scene`, one Open3D scene of all three meshes rebuilt
+from scratch (`boxes_mesh` for the boxes), is the reference it is tested against. A depth
 pixel is the z-depth along the camera's optical axis, clipped to `max_range` and divided by it
 (float32 in [0, 1], or uint8 in [0, 255]); a ray that hits nothing reads as max range.
 The lidar casts rays against the drift and the pile only (it measures walls and pile, as in the
@@ -25,6 +26,9 @@ import numpy as np
 from .config import CameraConfig, LidarConfig
 
 
+DRIFT_N_ARC = 16  # roof arc segments of the drift mesh the sensors see (envs._drift_mesh, SceneCache's prism)
+
+
 def _o3d():
     import open3d as o3d  # imported lazily: `import lhd_taichi` must stay light
     return o3d
@@ -40,6 +44,14 @@ def rot_y(pitch: float) -> np.ndarray:
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
+def heightmap_grid(shape, x0: float, y0: float, dx: float, dy: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The float32 grid points (xs (nx,), ys (ny,)) of a heightmap of `shape` (nx, ny): the vertices' x and y of
+    `heightmap_mesh` and of the heightfield scene (one expression, so both see the same surface)."""
+    dy = dx if dy is None else dy
+    nx, ny = shape
+    return x0 + dx * np.arange(nx, dtype=np.float32), y0 + dy * np.arange(ny, dtype=np.float32)
+
+
 def heightmap_mesh(heights: np.ndarray, x0: float, y0: float, dx: float, dy: float | None = None,
                    floor_eps: float = -1.0) -> tuple[np.ndarray, np.ndarray]:
     """Triangle mesh of a heightmap surface: heights (nx, ny) at cell centres x0 + i*dx, y0 + j*dy.
@@ -53,10 +65,8 @@ def heightmap_mesh(heights: np.ndarray, x0: float, y0: float, dx: float, dy: flo
         raise ValueError(f"heightmap_mesh: heights must be (nx, ny) with nx, ny >= 2, got {h.shape}")
     if not np.all(np.isfinite(h)):
         raise ValueError("heightmap_mesh: heights contain NaN/inf")
-    dy = dx if dy is None else dy
+    xs, ys = heightmap_grid(h.shape, x0, y0, dx, dy)
     nx, ny = h.shape
-    xs = x0 + dx * np.arange(nx, dtype=np.float32)
-    ys = y0 + dy * np.arange(ny, dtype=np.float32)
     X, Y = np.meshgrid(xs, ys, indexing="ij")
     verts = np.stack([X.ravel(), Y.ravel(), h.ravel()], axis=1).astype(np.float32)
     idx = np.arange(nx * ny, dtype=np.uint32).reshape(nx, ny)
@@ -138,37 +148,6 @@ class Scene:
         return out["t_hit"].numpy().reshape(shape)
 
 
-class HeightmapMesh:
-    """The soil heightmap's triangle mesh kept between frames: the triangles and the vertices'
-    x, y are built once per grid (`heightmap_mesh`); `update(h, x0, y0, dx)` writes the heights
-    into the vertices in place and returns whether any changed. `mesh()` equals
-    `heightmap_mesh(h, x0, y0, dx)` of the last update."""
-
-    def __init__(self):
-        self.key = None
-        self.verts: np.ndarray | None = None
-        self.tris: np.ndarray | None = None
-        self._h: np.ndarray | None = None
-
-    def update(self, heights: np.ndarray, x0: float, y0: float, dx: float) -> bool:
-        h = np.asarray(heights, dtype=np.float32)
-        key = (h.shape, float(x0), float(y0), float(dx))
-        if key != self.key:
-            self.verts, self.tris = heightmap_mesh(h, x0, y0, dx)
-            self.key, self._h = key, h.copy()
-            return True
-        if np.array_equal(h, self._h):
-            return False
-        if not np.all(np.isfinite(h)):
-            raise ValueError("heightmap_mesh: heights contain NaN/inf")
-        self.verts[:, 2] = h.ravel()
-        self._h[...] = h
-        return True
-
-    def mesh(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.verts, self.tris
-
-
 def build_raycasting_scene(*meshes: tuple[np.ndarray, np.ndarray] | None):
     """An Open3D RaycastingScene of the given meshes (None or empty ones skipped), its BVH
     committed now (Open3D builds it lazily at the first cast) so that the build is paid here."""
@@ -188,49 +167,55 @@ def build_raycasting_scene(*meshes: tuple[np.ndarray, np.ndarray] | None):
     return sc
 
 
-class LayeredScene:
-    """A frame's scene as separately built layers (same `cast` as `Scene`): the nearest hit over
-    the terrain layers (drift, soil surface) and, with_vehicle, the vehicle layer. The nearest hit
-    over layers is the nearest hit over their union, so it renders what `Scene` renders; the
-    layers let the static drift be built once and the soil only when the surface changed."""
+class HeightfieldScene:
+    """A frame's scene (same `cast` as `Scene`, the same hits up to float32 rounding), cast on the Taichi runtime
+    by `raycast.HeightfieldCaster`: the soil surface as the heightfield itself (`raycast.Heightfield`), the vehicle
+    as boxes (`raycast.boxes_array`) and the drift as a convex prism (`raycast.DriftPrism`) for rays from inside
+    it, as cameras and lidar are; rays from elsewhere meet the drift's Open3D layer (built once). Nothing is
+    rebuilt when the surface or the machine moves. The nearest hit over the parts is the nearest hit over their
+    union, so it renders what `Scene` renders."""
 
-    def __init__(self, terrain_layers: Sequence, vehicle_layer=None):
-        self._o3d = _o3d()
-        self.terrain_layers = [s for s in terrain_layers if s is not None]
-        self.vehicle_layer = vehicle_layer
+    def __init__(self, cache: "SceneCache", surface, boxes: np.ndarray | None = None):
+        self.cache, self.surface, self.boxes = cache, surface, boxes
 
     def cast(self, origins: np.ndarray, dirs: np.ndarray, with_vehicle: bool = True) -> np.ndarray:
-        o3d = self._o3d
-        shape = origins.shape[:-1]
-        rays = o3d.core.Tensor(np.concatenate([origins.reshape(-1, 3), dirs.reshape(-1, 3)], axis=1).astype(np.float32))
-        layers = self.terrain_layers + ([self.vehicle_layer] if with_vehicle and self.vehicle_layer is not None else [])
-        t = np.full(int(np.prod(shape)), np.inf, dtype=np.float32)
-        for sc in layers:
-            np.minimum(t, sc.cast_rays(rays)["t_hit"].numpy(), out=t)
-        return t.reshape(shape)
+        c = self.cache
+        boxes = self.boxes if with_vehicle else None
+        if c.prism is not None and c.prism.contains(origins):
+            return c.caster.cast(origins, dirs, self.surface, boxes, c.prism)
+        t = c.caster.cast(origins, dirs, self.surface, boxes)
+        rays = np.concatenate([origins.reshape(-1, 3), dirs.reshape(-1, 3)], axis=1).astype(np.float32)
+        td = c.drift_layer().cast_rays(_o3d().core.Tensor(rays))["t_hit"].numpy().reshape(t.shape)
+        return np.minimum(t, td, out=t)
 
 
 class SceneCache:
-    """Builds each control step's `LayeredScene` for one env: the drift layer once, the soil layer
-    only when the heightmap changed (its mesh updated in place, `HeightmapMesh`), the vehicle's
-    boxes every frame (a few hundred triangles)."""
+    """Builds each control step's `HeightfieldScene` for one env: the heightfield's grid points once per grid
+    (`heightmap_grid`); the drift's prism once (given the `DriftGeometry` the mesh came from) and its Open3D layer
+    when a ray first starts outside the prism."""
 
-    def __init__(self, drift_mesh: tuple[np.ndarray, np.ndarray]):
+    def __init__(self, drift_mesh: tuple[np.ndarray, np.ndarray], drift=None, n_arc: int = DRIFT_N_ARC):
+        from .raycast import DriftPrism, HeightfieldCaster
         self.drift_mesh = drift_mesh
+        self.prism = None if drift is None else DriftPrism(drift, n_arc)
+        self.caster = HeightfieldCaster()
         self._drift = None
-        self._soil_mesh = HeightmapMesh()
-        self._soil = None
-        self.soil_builds = 0
+        self._grid_key = None
+        self._grid = None
 
-    def scene(self, heightmap, vehicle_mesh: tuple[np.ndarray, np.ndarray] | None = None) -> LayeredScene:
+    def drift_layer(self):
         if self._drift is None:
             self._drift = build_raycasting_scene(self.drift_mesh)
+        return self._drift
+
+    def scene(self, heightmap, boxes: np.ndarray | None = None) -> HeightfieldScene:
+        """`heightmap` = (h (nx, ny), x0, y0, dx) as `heightmap_mesh` takes it; `boxes` from `raycast.boxes_array`."""
+        from .raycast import Heightfield
         h, x0, y0, dx = heightmap
-        if self._soil_mesh.update(h, x0, y0, dx) or self._soil is None:
-            self._soil = build_raycasting_scene(self._soil_mesh.mesh())
-            self.soil_builds += 1
-        veh = build_raycasting_scene(vehicle_mesh) if vehicle_mesh is not None else None
-        return LayeredScene([self._drift, self._soil], veh)
+        key = (np.shape(h), float(x0), float(y0), float(dx))
+        if key != self._grid_key:
+            self._grid_key, self._grid = key, heightmap_grid(np.shape(h), x0, y0, dx)
+        return HeightfieldScene(self, Heightfield(h, *self._grid), boxes)
 
 
 class DepthCamera:

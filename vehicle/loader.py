@@ -579,25 +579,30 @@ class Loader:
     def vehicle_boxes(self):
         """The vehicle's collision shapes as world boxes [(center (3,), R (3, 3), half_extents (3,))],
         the wheels as their bounding boxes (for rendering the machine into depth cameras)."""
-        out = []
-        link_ids = {"rear_frame": -1, **self.link}
+        layout = self.__dict__.get("_box_layout")
+        if layout is None:  # the boxes in their links' frames: constant, built once
+            link_ids = {"rear_frame": -1, **self.link}
+            layout = self._box_layout = [
+                (link_ids[name], np.array(c, float),
+                 np.array(p.getMatrixFromQuaternion(p.getQuaternionFromEuler(rpy))).reshape(3, 3), 0.5 * np.array(size))
+                for name, c, rpy, size in self.mass_layout.boxes]
         states = {}
-        for name, c, rpy, size in self.mass_layout.boxes:
-            j = link_ids[name]
-            if j not in states:
+        out = []
+        for j, c, Rl, he in layout:
+            st = states.get(j)
+            if st is None:
                 if j == -1:
                     pos, orn = self.base_pose()
                 else:
                     ls = self._p_link(self.body, j, computeForwardKinematics=1)
-                    pos, orn = np.array(ls[4]), np.array(ls[5])
-                states[j] = (pos, quat_to_matrix(orn))
-            pos, R = states[j]
-            Rl = np.array(p.getMatrixFromQuaternion(p.getQuaternionFromEuler(rpy))).reshape(3, 3)
-            out.append((pos + R @ np.array(c), R @ Rl, 0.5 * np.array(size)))
+                    pos, orn = np.array(ls[4]), ls[5]
+                st = states[j] = (pos, np.array(p.getMatrixFromQuaternion(orn)).reshape(3, 3))
+            pos, R = st
+            out.append((pos + R @ c, R @ Rl, he.copy()))
         r, w = self.cfg.chassis.wheel_radius, self.cfg.chassis.wheel_width
         for j in self.j_wheels:
             ls = self._p_link(self.body, j, computeForwardKinematics=1)
-            out.append((np.array(ls[4]), quat_to_matrix(ls[5]), np.array([r, 0.5 * w, r])))
+            out.append((np.array(ls[4]), np.array(p.getMatrixFromQuaternion(ls[5])).reshape(3, 3), np.array([r, 0.5 * w, r])))
         return out
 
     def lift_fraction(self) -> float:

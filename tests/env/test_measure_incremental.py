@@ -5,9 +5,9 @@ One ALC loading on the small pile of configs/env_test.yaml (convex, seed 0, targ
 every control step: the bucket's hull mass and the heightmap from the soil solver's device scan
 (`MPMSolver.column_tops`, since 24 Dec; an incremental numpy update before: the hull test on the
 particles inside the hull's bounding box only, the column tops of the rest) equal the numpy
-recomputation from every particle read back; the prefiltered per-particle mask equals the full one; the depth image and lidar from the layered scene
-(drift built once, soil rebuilt only when the surface changed) equal those of the single scene
-rebuilt from scratch. A dump (the reset after the loading) changes the particle count; the
+recomputation from every particle read back; the prefiltered per-particle mask equals the full one; the depth image
+and lidar from the heightfield scene (the soil, the boxes and the drift cast on the Taichi runtime, since 24 Dec; an
+Open3D scene per layer before) equal those of the single Open3D scene rebuilt from scratch, up to float32 rounding. A dump (the reset after the loading) changes the particle count; the
 heightmap after it is checked too.
 
 Reference loading (recorded from the code before issue 11's changes, commit f5dfd48, same seed
@@ -45,13 +45,15 @@ def _check_step(env, obs):
     h_inc, h_full = w.heightmap(i)[0], w.heightmap_full(i)[0]
     assert np.array_equal(h_inc, h_full)
     core = env.core
-    core.layered_scene = False
+    core.heightfield_scene = False
     try:
         ref = core.observation()
     finally:
-        core.layered_scene = True
-    np.testing.assert_allclose(obs["depth"], ref["depth"], rtol=0, atol=1e-6)
-    np.testing.assert_allclose(obs["lidar"], ref["lidar"], rtol=0, atol=1e-5)
+        core.heightfield_scene = True
+    # two float32 intersection codes (the heightfield caster and Open3D's Embree) agree to rounding, which grows with
+    # the distance and at grazing angles: 5.7e-6 of the depth seen (Embree's side; 24 Dec, docs/lhd_taichi.md §9)
+    np.testing.assert_allclose(obs["depth"], ref["depth"], rtol=2e-5, atol=1e-6)
+    np.testing.assert_allclose(obs["lidar"], ref["lidar"], rtol=2e-5, atol=1e-5)
 
 
 def test_alc_loading_fast_measurements_equal_full_and_match_reference(env):
