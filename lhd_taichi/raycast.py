@@ -5,7 +5,8 @@ cannot be updated, so the layered scene rebuilt the soil's BVH (2 576 triangles)
 every frame: 1.0 + 0.24 ms, more than the casts themselves (docs/lhd_taichi.md §9). A heightfield needs no BVH:
 each ray walks the heightfield's cells in order along its path (a 2D DDA, Amanatides & Woo 1987) and tests the
 two triangles of a cell only where the ray comes down to the cell's highest corner; the first cell with a hit
-holds the nearest hit.
+holds the nearest hit. The boxes and the drift are cast first, so the walk stops at their nearest hit (a ray that
+meets a wall or the roof first walks only the cells before it).
 
 The surface is the same triangle mesh as `sensors.heightmap_mesh` (vertices at the column centres, quad (i, j)
 split into (a, b, c) and (a, c, d) with a = (i, j), b = (i+1, j), c = (i+1, j+1), d = (i, j+1)); its triangles are
@@ -94,49 +95,6 @@ def _cast_kernel(serial: bool):
                 o = ti.Vector([rays[r, 0], rays[r, 1], rays[r, 2]])
                 d = ti.Vector([rays[r, 3], rays[r, 4], rays[r, 5]])
                 best = NO_HIT
-                # -- the heightfield: the ray's span over its footprint, below the surface's highest point
-                t0, t1 = slab(o, d, ti.Vector([xs[0], ys[0], -1.0e6]), ti.Vector([xs[nx - 1], ys[ny - 1], hmax]))
-                t0 = ti.max(t0, 0.0)
-                if t0 <= t1:
-                    p = o + t0 * d
-                    i = ti.min(ti.max(ti.cast(ti.floor((p[0] - xs[0]) / (xs[1] - xs[0])), ti.i32), 0), nx - 2)
-                    j = ti.min(ti.max(ti.cast(ti.floor((p[1] - ys[0]) / (ys[1] - ys[0])), ti.i32), 0), ny - 2)
-                    si = 1 if d[0] > 0.0 else -1
-                    sj = 1 if d[1] > 0.0 else -1
-                    ix = 0.0
-                    if ti.abs(d[0]) > 1e-20:
-                        ix = 1.0 / d[0]
-                    iy = 0.0
-                    if ti.abs(d[1]) > 1e-20:
-                        iy = 1.0 / d[1]
-                    ta = t0
-                    for _ in range(nx + ny):
-                        # where the ray leaves cell (i, j) through an x or a y face
-                        tx = NO_HIT
-                        if ix != 0.0:
-                            tx = (xs[i + 1 if si > 0 else i] - o[0]) * ix
-                        ty = NO_HIT
-                        if iy != 0.0:
-                            ty = (ys[j + 1 if sj > 0 else j] - o[1]) * iy
-                        tb = ti.min(ti.min(tx, ty), t1)
-                        # the two triangles only where the ray comes down to the cell's highest corner
-                        if ti.min(o[2] + ta * d[2], o[2] + tb * d[2]) <= hc[i, j] + 1e-4:
-                            a = ti.Vector([xs[i], ys[j], h[i, j]])
-                            c = ti.Vector([xs[i + 1], ys[j + 1], h[i + 1, j + 1]])
-                            t = ti.min(tri_hit(o, d, a, ti.Vector([xs[i + 1], ys[j], h[i + 1, j]]), c),
-                                       tri_hit(o, d, a, c, ti.Vector([xs[i], ys[j + 1], h[i, j + 1]])))
-                            if t < NO_HIT:
-                                best = t
-                                break
-                        if tb >= t1:
-                            break
-                        if tx <= ty:
-                            i += si
-                        else:
-                            j += sj
-                        if i < 0 or i > nx - 2 or j < 0 or j > ny - 2:
-                            break
-                        ta = tb
                 # -- the boxes (centre, rotation rows, half extents, circumradius): the bounding sphere first,
                 #    then the slab test in the box's frame
                 d2 = d.dot(d)  # the directions need not be unit (a camera's have a unit forward component)
@@ -167,6 +125,50 @@ def _cast_kernel(serial: bool):
                     elif d[0] < 0.0 and (px0 - o[0]) / d[0] < tp:
                         tp = NO_HIT
                     best = ti.min(best, tp)
+                # -- the heightfield last: the ray's span over its footprint, below the surface's highest point
+                t0, t1 = slab(o, d, ti.Vector([xs[0], ys[0], -1.0e6]), ti.Vector([xs[nx - 1], ys[ny - 1], hmax]))
+                t0 = ti.max(t0, 0.0)
+                t1 = ti.min(t1, best)  # cells beyond the nearest box or drift hit cannot hold a nearer hit
+                if t0 <= t1:
+                    p = o + t0 * d
+                    i = ti.min(ti.max(ti.cast(ti.floor((p[0] - xs[0]) / (xs[1] - xs[0])), ti.i32), 0), nx - 2)
+                    j = ti.min(ti.max(ti.cast(ti.floor((p[1] - ys[0]) / (ys[1] - ys[0])), ti.i32), 0), ny - 2)
+                    si = 1 if d[0] > 0.0 else -1
+                    sj = 1 if d[1] > 0.0 else -1
+                    ix = 0.0
+                    if ti.abs(d[0]) > 1e-20:
+                        ix = 1.0 / d[0]
+                    iy = 0.0
+                    if ti.abs(d[1]) > 1e-20:
+                        iy = 1.0 / d[1]
+                    ta = t0
+                    for _ in range(nx + ny):
+                        # where the ray leaves cell (i, j) through an x or a y face
+                        tx = NO_HIT
+                        if ix != 0.0:
+                            tx = (xs[i + 1 if si > 0 else i] - o[0]) * ix
+                        ty = NO_HIT
+                        if iy != 0.0:
+                            ty = (ys[j + 1 if sj > 0 else j] - o[1]) * iy
+                        tb = ti.min(ti.min(tx, ty), t1)
+                        # the two triangles only where the ray comes down to the cell's highest corner
+                        if ti.min(o[2] + ta * d[2], o[2] + tb * d[2]) <= hc[i, j] + 1e-4:
+                            a = ti.Vector([xs[i], ys[j], h[i, j]])
+                            c = ti.Vector([xs[i + 1], ys[j + 1], h[i + 1, j + 1]])
+                            t = ti.min(tri_hit(o, d, a, ti.Vector([xs[i + 1], ys[j], h[i + 1, j]]), c),
+                                       tri_hit(o, d, a, c, ti.Vector([xs[i], ys[j + 1], h[i, j + 1]])))
+                            if t < NO_HIT:
+                                best = ti.min(best, t)  # the hit may lie past t1 (the cell's far part)
+                                break
+                        if tb >= t1:
+                            break
+                        if tx <= ty:
+                            i += si
+                        else:
+                            j += sj
+                        if i < 0 or i > nx - 2 or j < 0 or j > ny - 2:
+                            break
+                        ta = tb
                 out[r] = best
 
     owner = _Caster(serial)
