@@ -242,10 +242,21 @@ class DriftPrism:
 
     def contains(self, points) -> bool:
         """Whether every point (k, 3) lies inside the prism (the casts' precondition)."""
-        p = np.reshape(points, (-1, 3))
-        if len(p) > 1 and (p == p[0]).all():  # a camera's rays share one origin
-            p = p[:1]
+        p = _one_origin(points)
+        if p is None:
+            p = np.reshape(points, (-1, 3))
+            if len(p) > 1 and (p == p[0]).all():  # the rays share one origin
+                p = p[:1]
         return bool(np.all(self.inside(p)))
+
+
+def _one_origin(origins):
+    """The (1, 3) origin of rays that share one by broadcasting (a camera's `np.broadcast_to`: zero strides on the
+    leading axes), else None; no pass over the broadcast array."""
+    o = np.asarray(origins)
+    if o.ndim >= 2 and o.size and o.shape[-1] == 3 and not any(o.strides[:-1]):
+        return o[(0,) * (o.ndim - 1)][None]
+    return None
 
 
 class HeightfieldCaster:
@@ -272,7 +283,8 @@ class HeightfieldCaster:
         if buf is None:
             buf = self._buf[n] = (np.empty((n, 6), np.float32), np.empty(n, np.float32))
         rays, out = buf
-        rays[:, :3] = np.reshape(origins, (n, 3))
+        one = _one_origin(origins)
+        rays[:, :3] = np.reshape(origins, (n, 3)) if one is None else one
         rays[:, 3:] = np.reshape(dirs, (n, 3))
         nb = 0 if boxes is None else len(boxes)
         bx = self._no_boxes if nb == 0 else np.ascontiguousarray(boxes, dtype=np.float32)

@@ -153,4 +153,7 @@ def test_heightfield_scene_equals_the_reference_scene_from_inside_and_outside_th
         sc = cache.scene((h, x0, y0, dx), boxes_array(boxes))
         ref = Scene(mesh, heightmap_mesh(h, x0, y0, dx), ref_boxes)
         for veh in (True, False):
-            assert _agree(sc.cast(o, d, with_vehicle=veh), ref.cast(o, d, with_vehicle=veh)) > 500
+            t = sc.cast(o, d, with_vehicle=veh)
+            assert _agree(t, ref.cast(o, d, with_vehicle=veh)) > 500
+            # one origin read from the broadcast view's first row: the same hits as from every row of a copy
+            assert np.array_equal(t, sc.cast(np.ascontiguousarray(o), d, with_vehicle=veh))
