@@ -21,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import os
+import time
 from typing import Any, Mapping
 
 import numpy as np
@@ -62,8 +63,22 @@ class WorkerMuckingEnv(MuckingEnv):
     """MuckingEnv with the worker-side calls of ProcessVectorEnv (profiling; resets timed as "reset")."""
 
     def reset(self, *, seed=None, options=None):
+        t0 = time.perf_counter()
         with profiler_of(self.world)("reset"):
-            return super().reset(seed=seed, options=options)
+            out = super().reset(seed=seed, options=options)
+        if self._timing and self._times:  # an autoreset belongs to the vector step that ended the loading
+            self._times[-1] += time.perf_counter() - t0
+        return out
+
+    _timing = False  # while profiling, each step's wall time in this worker is kept (`step_times`)
+
+    def step(self, action):
+        if not self._timing:
+            return super().step(action)
+        t0 = time.perf_counter()
+        out = super().step(action)
+        self._times.append(time.perf_counter() - t0)
+        return out
 
     def profile(self, enabled: bool = True, reset: bool = True) -> None:
         prof = getattr(self.world, "prof", None)
@@ -71,10 +86,18 @@ class WorkerMuckingEnv(MuckingEnv):
             if reset:
                 prof.reset()
             prof.enabled = bool(enabled)
+        if reset or not hasattr(self, "_times"):
+            self._times = []
+        self._timing = bool(enabled)
 
     def profile_snapshot(self) -> dict:
         prof = getattr(self.world, "prof", None)
         return {} if prof is None else prof.snapshot()
+
+    def step_times(self) -> list:
+        """The wall time (s) of each step this worker took while profiling (since `profile(True)`): the bench's
+        measure of how long a vector step waits for its slowest worker."""
+        return list(getattr(self, "_times", []))
 
     def particle_count(self) -> int:
         return int(self.world.soil.particle_count(self.index)) if hasattr(self.world, "soil") else 0

@@ -69,10 +69,21 @@ def _run_env(env_or_venv, warmup: int, steps: int, batched: bool, seed: int, pro
     return wall, steps * len(envs)
 
 
-def _run_process_env(venv, warmup: int, steps: int, seed: int) -> tuple[float, int, dict, float]:
+def _worker_step_split(times: np.ndarray, step_ms: float, policy_ms: float) -> dict:
+    """Where a process vector step's wall time goes, from each worker's own time in each step (s, (workers,
+    steps)): the mean worker's step, the wait for the slowest worker beyond it (a lockstep vector env idles its
+    faster workers), and the rest (the IPC, this process's part of the step; the policy is timed apart)."""
+    if times.ndim != 2 or times.size == 0:
+        return {}
+    mean, slowest = 1e3 * float(times.mean()), 1e3 * float(times.max(axis=0).mean())
+    return {"mean": round(mean, 3), "slowest": round(slowest, 3), "wait_for_slowest": round(slowest - mean, 3),
+            "ipc_and_parent": round(step_ms - policy_ms - slowest, 3)}
+
+
+def _run_process_env(venv, warmup: int, steps: int, seed: int) -> tuple[float, int, dict, float, np.ndarray]:
     """`_run_env` for a ProcessVectorEnv: the ALCs run here on the workers' measurements (fetched
     with `call`, timed as "policy"); the workers profile their own phases. Returns (wall s, env
-    steps timed, the workers' summed phase seconds, policy s)."""
+    steps timed, the workers' summed phase seconds, policy s, each worker's time in each timed step (workers, steps) s)."""
     from .alc import ALC
     venv.reset(seed=seed, options={"target_y": 0.0})
     alcs = [ALC() for _ in range(venv.num_envs)]
@@ -95,7 +106,8 @@ def _run_process_env(venv, warmup: int, steps: int, seed: int) -> tuple[float, i
     for snap in venv.call("profile_snapshot"):
         for key, v in snap.items():
             tot[key] = tot.get(key, 0.0) + v
-    return wall, steps * venv.num_envs, tot, pol
+    times = np.array(venv.call("step_times"), float)  # (workers, steps): each worker's time in each vector step
+    return wall, steps * venv.num_envs, tot, pol, times
 
 
 def _phases(prof, steps: int, wall: float) -> dict:
@@ -157,7 +169,7 @@ def main_env(argv: list[str]) -> int:
         _log(f"starting {npe} worker processes ...")
         venv = ProcessVectorEnv(npe, cfg, seed=a.seed)
         venv.call("reset_pile", pile_shape="convex", seed=a.seed)
-        wall, n, tot, pol = _run_process_env(venv, a.warmup, a.steps, a.seed)
+        wall, n, tot, pol, times = _run_process_env(venv, a.warmup, a.steps, a.seed)
         # the workers' phases: ms per control step of one env (mean over the workers); "rest" here is
         # the vector step's wall time not spent in the mean worker's phases (IPC, waiting for the
         # slowest worker, the ALCs in this process)
@@ -169,7 +181,8 @@ def main_env(argv: list[str]) -> int:
         out["process"] = {"num_envs": npe, "steps_per_s": round(n / wall, 3),
                           "realtime_factor_aggregate": round(n * cfg.control_dt / wall, 3),
                           "realtime_factor_per_env": round(n * cfg.control_dt / wall / npe, 3),
-                          "taichi_threads_per_worker": 1, "phases_ms": ph}
+                          "taichi_threads_per_worker": 1, "phases_ms": ph,
+                          "worker_step_ms": _worker_step_split(times, step_ms, ph["policy"])}
         _log("process:", out["process"])
         venv.close()
     vec = {k: out[k]["realtime_factor_aggregate"] for k in ("batched", "process") if k in out}

@@ -26,6 +26,15 @@ def test_process_vector_env_plumbing_on_the_test_double():
             assert np.array_equal(obs["scalars"][0], obs["scalars"][1]) and rew[0] == rew[1]
         assert trunc.all() and info["_final_obs"].all() and set(info["final_obs"][0]) == {"depth", "lidar", "scalars"}
         assert [m.t for m in v.call("measurements")] == [0.0, 0.0]  # SAME_STEP: already reset
+        # the workers time each step while profiling (the bench's wait for the slowest worker), an autoreset included
+        v.call("profile", True)
+        for _ in range(cfg.max_steps + 2):
+            v.step(np.tile([0.5, 0.0, 0.0, 0.0], (2, 1)))
+        v.call("profile", False, False)
+        times = np.array(v.call("step_times"))
+        assert times.shape == (2, cfg.max_steps + 2) and np.all(times > 0)
+        v.step(np.tile([0.5, 0.0, 0.0, 0.0], (2, 1)))  # not profiled: not kept
+        assert np.array_equal(np.array(v.call("step_times")), times)
         rsl = RslRlVecEnv(v)
         td = rsl.get_observations()
         assert td["depth"].shape[0] == 2
@@ -33,6 +42,15 @@ def test_process_vector_env_plumbing_on_the_test_double():
             v.step(np.zeros((3, 4)))
     finally:
         v.close()
+
+
+def test_worker_step_split_is_the_slowest_worker_beyond_the_mean():
+    from lhd_taichi.bench import _worker_step_split
+    times = np.array([[0.010, 0.030], [0.020, 0.010]])  # 2 workers x 2 steps (s): slowest 20 and 30 ms
+    sp = _worker_step_split(times, step_ms=30.0, policy_ms=1.0)
+    assert sp["mean"] == pytest.approx(17.5) and sp["slowest"] == pytest.approx(25.0)
+    assert sp["wait_for_slowest"] == pytest.approx(7.5) and sp["ipc_and_parent"] == pytest.approx(4.0)
+    assert _worker_step_split(np.zeros((0,)), 1.0, 0.0) == {}
 
 
 @pytest.fixture(scope="module")
