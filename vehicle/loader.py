@@ -580,29 +580,29 @@ class Loader:
         """The vehicle's collision shapes as world boxes [(center (3,), R (3, 3), half_extents (3,))],
         the wheels as their bounding boxes (for rendering the machine into depth cameras)."""
         layout = self.__dict__.get("_box_layout")
-        if layout is None:  # the boxes in their links' frames: constant, built once
+        if layout is None:  # the boxes in their links' frames (constant, built once) and the links to query
             link_ids = {"rear_frame": -1, **self.link}
-            layout = self._box_layout = [
-                (link_ids[name], np.array(c, float),
-                 np.array(p.getMatrixFromQuaternion(p.getQuaternionFromEuler(rpy))).reshape(3, 3), 0.5 * np.array(size))
-                for name, c, rpy, size in self.mass_layout.boxes]
+            layout = [(link_ids[name], np.array(c, float),
+                       np.array(p.getMatrixFromQuaternion(p.getQuaternionFromEuler(rpy))).reshape(3, 3),
+                       0.5 * np.array(size)) for name, c, rpy, size in self.mass_layout.boxes]
+            links = sorted({j for j, *_ in layout if j != -1})
+            self._box_layout = layout = (layout, links, links + list(self.j_wheels))
+        boxes, links, query = layout
+        # one PyBullet query for every link (the same link states as one getLinkState call each)
+        ls = self._p_links(self.body, query, computeForwardKinematics=1)
         states = {}
+        if any(j == -1 for j, *_ in boxes):
+            pos, orn = self.base_pose()
+            states[-1] = (pos, np.array(p.getMatrixFromQuaternion(orn)).reshape(3, 3))
+        for j, s_ in zip(links, ls):
+            states[j] = (np.array(s_[4]), np.array(p.getMatrixFromQuaternion(s_[5])).reshape(3, 3))
         out = []
-        for j, c, Rl, he in layout:
-            st = states.get(j)
-            if st is None:
-                if j == -1:
-                    pos, orn = self.base_pose()
-                else:
-                    ls = self._p_link(self.body, j, computeForwardKinematics=1)
-                    pos, orn = np.array(ls[4]), ls[5]
-                st = states[j] = (pos, np.array(p.getMatrixFromQuaternion(orn)).reshape(3, 3))
-            pos, R = st
+        for j, c, Rl, he in boxes:
+            pos, R = states[j]
             out.append((pos + R @ c, R @ Rl, he.copy()))
         r, w = self.cfg.chassis.wheel_radius, self.cfg.chassis.wheel_width
-        for j in self.j_wheels:
-            ls = self._p_link(self.body, j, computeForwardKinematics=1)
-            out.append((np.array(ls[4]), np.array(p.getMatrixFromQuaternion(ls[5])).reshape(3, 3), np.array([r, 0.5 * w, r])))
+        for s_ in ls[len(links):]:
+            out.append((np.array(s_[4]), np.array(p.getMatrixFromQuaternion(s_[5])).reshape(3, 3), np.array([r, 0.5 * w, r])))
         return out
 
     def lift_fraction(self) -> float:

@@ -174,6 +174,28 @@ def test_vehicle_boxes_and_fractions():
     # the bucket floor is level when tilt_fraction == tilt_flat_fraction
     assert abs(L.tilt_fraction() - L.tilt_flat_fraction()) < 0.15
     assert abs(L.front_yaw()) < 0.01
+    # the boxes from the one getLinkStates query are the links' own states, box by box (after the machine moved)
+    import pybullet as p
+    L.set_command(0.6, 0.5, -0.3, 0.5)
+    for _ in range(40):
+        L.step_physics()
+    link_ids = {"rear_frame": -1, **L.link}
+    ref = []
+    for name, c, rpy, size in L.mass_layout.boxes:
+        if link_ids[name] == -1:
+            pos, orn = L.base_pose()
+        else:
+            st = L.bc.getLinkState(L.body, link_ids[name], computeForwardKinematics=1)
+            pos, orn = np.array(st[4]), st[5]
+        R = np.array(p.getMatrixFromQuaternion(orn)).reshape(3, 3)
+        ref.append((pos + R @ np.array(c, float), R @ np.array(p.getMatrixFromQuaternion(p.getQuaternionFromEuler(rpy))).reshape(3, 3)))
+    for j in L.j_wheels:
+        st = L.bc.getLinkState(L.body, j, computeForwardKinematics=1)
+        ref.append((np.array(st[4]), np.array(p.getMatrixFromQuaternion(st[5])).reshape(3, 3)))
+    got = L.vehicle_boxes()
+    assert len(got) == len(ref)
+    for (c, R, _), (c_ref, R_ref) in zip(got, ref):
+        assert np.array_equal(c, c_ref) and np.array_equal(R, R_ref)
     L.close()
 
 
