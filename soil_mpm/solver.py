@@ -42,6 +42,10 @@ from .zone import ACTIVE, ASLEEP, BLOCK, EMPTY, FAILED, MASS_SCALE, WANT_SLEEP, 
 PAD = 3  # grid cells beyond the domain on every side
 # packed readback per env: force(3) torque(3) tool pos(3) tool R(9) vmax n_nan n_esc first n_act
 RB_F, RB_T, RB_POS, RB_R, RB_VMAX, RB_NAN, RB_ESC, RB_FIRST, RB_NACT, RB_N = 0, 3, 6, 9, 18, 19, 20, 21, 22, 23
+#: default of MPMSolver.serial_p2g_below (active particles; 24 Dec, 2 threads: the env's dig with 1 635 active, the
+#: P2G 0.15-0.17 ms a call on the calling thread against 0.17-0.20 on the pool; `lhd bench soil`'s push with 4 400
+#: active, 0.31-0.35 against 0.24-0.34: about even)
+SERIAL_P2G_BELOW = 3000
 # packed tool upload per env: pos(3) quat xyzw(4) lin vel(3) ang vel(3) on(1)
 TU_N = 14
 
@@ -112,6 +116,10 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
         rt = runtime.init()
         #: loops serialised on the calling thread (one-thread CPU runs: runtime._serial_loops); a compile-time constant
         self.serial = bool(rt["serial_loops"])
+        #: on a thread pool, the P2G of fewer active particles (the most of any env) runs on the calling thread
+        #: instead: waking the pool costs more than half of its work (docs/soil_mpm.md, "Speed design"); the same
+        #: partitions in the same order either way, so the same bits (tests/soil/test_threads.py)
+        self.serial_p2g_below = SERIAL_P2G_BELOW
         self.cfg = cfg if cfg is not None else load_soil_config()
         self.drift = drift if drift is not None else load_drift()
         c, d = self.cfg, self.drift
@@ -422,8 +430,10 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
                       h: ti.types.ndarray(), cnt: ti.types.ndarray()):
         """`column_tops` on the device: prm (f64) = region origin (3), rotation (9, row-major), world box lo (3) and
         hi (3), column grid x0, y0, dx, nx, ny, top offset, tolerance; eqs (nf, 4) the region's half-spaces in its
-        own frame. h (nx * ny, f64) and cnt (1, i32) start at 0. In float64, in the operations' numpy order."""
-        ti.loop_config(serialize=self.serial)
+        own frame. h (nx * ny, f64) and cnt (1, i32) start at 0. In float64, in the operations' numpy order.
+        On the calling thread with plain updates, thread pool or not: on the pool the float64 atomic maximum made it
+        slower (24 Dec, 2 threads, the env's dig, 15.8 k particles: 0.18 ms serial against 0.27-0.33 ms)."""
+        ti.loop_config(serialize=True)
         for p in range(n):
             xp = self.x[e, p].cast(ti.f64)
             inside = 0
@@ -436,21 +446,15 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
                     if loc[0] * eqs[f, 0] + loc[1] * eqs[f, 1] + loc[2] * eqs[f, 2] + eqs[f, 3] > prm[24]:
                         inside = 0
             if inside == 1:
-                if ti.static(self.serial):  # plain updates: a serial loop needs no (costly) atomics
-                    cnt[0] += 1
-                else:
-                    ti.atomic_add(cnt[0], 1)
+                cnt[0] += 1  # plain updates: a serial loop needs no atomics
             else:
                 nx = ti.cast(prm[21], ti.i32)
                 ny = ti.cast(prm[22], ti.i32)
                 ix = ti.min(ti.max(ti.cast((xp[0] - prm[18]) / prm[20], ti.i32), 0), nx - 1)
                 iy = ti.min(ti.max(ti.cast((xp[1] - prm[19]) / prm[20], ti.i32), 0), ny - 1)
                 z = xp[2] + prm[23]
-                if ti.static(self.serial):
-                    if z > h[ix * ny + iy]:
-                        h[ix * ny + iy] = z
-                else:
-                    ti.atomic_max(h[ix * ny + iy], z)
+                if z > h[ix * ny + iy]:
+                    h[ix * ny + iy] = z
 
     def reset(self) -> None:
         """Empty every environment and reset all solver-global state (grids, substep
@@ -755,6 +759,8 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
         # the step's impulses and grid speed start at zero (reset by the last step's k_readback)
         zone_on = 1 if d["sleep_on"] else 0
         p2g, substep, zone_update = d["_fk_p2g"], d["_fk_substep"], d["_fk_zone_update"]
+        # the active count at the last step's end (this step's start but for the host's own edits: a schedule only)
+        serial_p2g = d["serial"] or int(d["_rb"][:, RB_NACT].max()) < d["serial_p2g_below"]
         count, stamp, every = d["_substep_count"], d["_stamp"], d["check_every"]
         try:
             for k in range(n):
@@ -762,7 +768,7 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
                 stamp += 1  # never reset (but by reset(), which clears chit): stamps only grow
                 check = count % every == 0
                 if k == 0:
-                    p2g(dt, stamp)
+                    p2g(dt, stamp, serial_p2g)
                 # the next substep's P2G is fused into this one's G2P unless the active set may
                 # change (check substeps) or the step ends (the next dt is not known yet)
                 fuse = not (check or k == n - 1)
@@ -770,7 +776,7 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
                 if check:
                     zone_update(zone_on, stamp)
                     if k < n - 1:
-                        p2g(dt, stamp + 1)
+                        p2g(dt, stamp + 1, serial_p2g)
         finally:
             d["_substep_count"], d["_stamp"] = count, stamp
         rb = d["_rb"]

@@ -37,9 +37,10 @@ class TransferMixin:
     # machines (a trivial kernel launch costs 25 us): the substep has two parallel loops, the
     # grid pass and a fused G2P + P2G for the next substep; small loops are serialised.
     @ti.kernel
-    def k_p2g(self, dt: ti.f32, stamp: ti.i32):
-        """P2G of every active particle (partition c of env e's list into grid copy c)."""
-        ti.loop_config(block_dim=1, block_dim_adaptive=False, serialize=self.serial)  # one task a partition
+    def k_p2g(self, dt: ti.f32, stamp: ti.i32, serial: ti.template()):
+        """P2G of every active particle (partition c of env e's list into grid copy c); `serial`: on the calling
+        thread (the same partitions in the same order, so the same bits as on the pool)."""
+        ti.loop_config(block_dim=1, block_dim_adaptive=False, serialize=serial)  # one task a partition
         for e, c in ti.ndrange(self.E, self.K):
             lo, hi, pm = self._partition(e, c)
             zlo = self.NZ

@@ -23,6 +23,10 @@ sys.path.insert(0, sys.argv[1])
 sys.path.insert(0, sys.argv[2])
 from soil_mpm import runtime
 rt = runtime.init(threads=int(sys.argv[3]))
+import os
+from soil_mpm import solver
+if "TEST_SERIAL_P2G_BELOW" in os.environ:  # where the P2G leaves the pool for the calling thread
+    solver.SERIAL_P2G_BELOW = int(os.environ["TEST_SERIAL_P2G_BELOW"])
 from test_zone import small_dig_state
 act, f, d = small_dig_state(steps=24)
 h = hashlib.sha256()
@@ -37,10 +41,13 @@ print("THREADS", rt["threads"], "MAXACT", int(act.max()), "HASH", h.hexdigest(),
 '''
 
 
-def _run(threads: int, serial: int, tmp_path, pin: int = 1, pinned: list | None = None) -> tuple[str, dict]:
+def _run(threads: int, serial: int, tmp_path, pin: int = 1, pinned: list | None = None,
+         p2g_serial_below: int | None = None) -> tuple[str, dict]:
     env = dict(os.environ, LHD_TI_THREADS=str(threads), LHD_TI_SERIAL_LOOPS=str(serial), LHD_TI_PIN_THREADS=str(pin))
+    if p2g_serial_below is not None:
+        env["TEST_SERIAL_P2G_BELOW"] = str(p2g_serial_below)
     env.setdefault("TI_OFFLINE_CACHE_FILE_PATH", str(ROOT / ".cache" / "taichi"))
-    out_npz = tmp_path / f"dig_t{threads}_s{serial}_p{pin}.npz"
+    out_npz = tmp_path / f"dig_t{threads}_s{serial}_p{pin}_b{p2g_serial_below}.npz"
     out = subprocess.run([sys.executable, "-c", SCRIPT, str(ROOT), str(Path(__file__).parent), str(threads),
                           str(out_npz)], capture_output=True, text=True, env=env, timeout=600, cwd=str(ROOT))
     assert out.returncode == 0, out.stderr[-3000:]
@@ -55,6 +62,12 @@ def _run(threads: int, serial: int, tmp_path, pin: int = 1, pinned: list | None 
 
 def test_one_and_two_threads_give_the_same_dig_to_the_bit(tmp_path):
     assert _run(1, 0, tmp_path)[0] == _run(2, 0, tmp_path)[0]
+
+
+def test_the_p2g_on_the_calling_thread_or_on_the_pool_gives_the_same_dig(tmp_path):
+    """Two threads: the P2G of a small active set runs on the calling thread (MPMSolver.serial_p2g_below), a large
+    one on the pool; the same partitions in the same order, so the same bits either way."""
+    assert _run(2, 0, tmp_path, p2g_serial_below=0)[0] == _run(2, 0, tmp_path, p2g_serial_below=10 ** 9)[0]
 
 
 def test_two_threads_pin_one_pool_worker_per_core_and_keep_the_bits(tmp_path):
