@@ -38,19 +38,20 @@ def _cast_kernel(serial: bool):
         """Moller-Trumbore in float64, both faces; NO_HIT if missed (barycentric slack 1e-6: no cracks on shared
         edges)."""
         t = NO_HIT
-        o = o.cast(ti.f64)
-        d = d.cast(ti.f64)
-        a = a.cast(ti.f64)
-        e1 = b.cast(ti.f64) - a
-        e2 = c.cast(ti.f64) - a
-        pv = d.cross(e2)
+        # new names: an argument reassigned with a float64 value would keep its float32 type
+        o64 = o.cast(ti.f64)
+        d64 = d.cast(ti.f64)
+        a64 = a.cast(ti.f64)
+        e1 = b.cast(ti.f64) - a64
+        e2 = c.cast(ti.f64) - a64
+        pv = d64.cross(e2)
         det = e1.dot(pv)
         if ti.abs(det) > 1e-12:
             inv = 1.0 / det
-            tv = o - a
+            tv = o64 - a64
             u = tv.dot(pv) * inv
             qv = tv.cross(e1)
-            v = d.dot(qv) * inv
+            v = d64.dot(qv) * inv
             if u >= -1e-6 and v >= -1e-6 and u + v <= 1.0 + 1e-6:
                 tt = e2.dot(qv) * inv
                 if tt > 0.0:
@@ -133,6 +134,16 @@ def _cast_kernel(serial: bool):
                     p = o + t0 * d
                     i = ti.min(ti.max(ti.cast(ti.floor((p[0] - xs[0]) / (xs[1] - xs[0])), ti.i32), 0), nx - 2)
                     j = ti.min(ti.max(ti.cast(ti.floor((p[1] - ys[0]) / (ys[1] - ys[0])), ti.i32), 0), ny - 2)
+                    # the division rounds: a point a few um from a grid line can land in the next cell, which a
+                    # (near-)vertical ray never leaves (a crack); the grid's own coordinates decide
+                    if i > 0 and p[0] < xs[i]:
+                        i -= 1
+                    elif i < nx - 2 and p[0] > xs[i + 1]:
+                        i += 1
+                    if j > 0 and p[1] < ys[j]:
+                        j -= 1
+                    elif j < ny - 2 and p[1] > ys[j + 1]:
+                        j += 1
                     si = 1 if d[0] > 0.0 else -1
                     sj = 1 if d[1] > 0.0 else -1
                     ix = 0.0

@@ -157,3 +157,27 @@ def test_heightfield_scene_equals_the_reference_scene_from_inside_and_outside_th
             assert _agree(t, ref.cast(o, d, with_vehicle=veh)) > 500
             # one origin read from the broadcast view's first row: the same hits as from every row of a copy
             assert np.array_equal(t, sc.cast(np.ascontiguousarray(o), d, with_vehicle=veh))
+
+
+def test_vertical_rays_next_to_grid_lines_hit_like_open3d(caster):
+    """Rays straight down (the walk never leaves its first cell) at points one float32 step either side of the
+    grid lines and at the grid points: the first cell comes from the grid's coordinates, not from a rounded division
+    (before, a point just below a line could be put in the next cell and its ray fell through a crack)."""
+    rng = np.random.default_rng(11)
+    nx, ny, dx, x0, y0 = 60, 30, 0.32, 21.0, -4.5
+    h = rng.uniform(0.2, 4.0, (nx, ny))
+    xs, ys = heightmap_grid(h.shape, x0, y0, dx)
+    n = 6000
+    i, j = rng.integers(1, nx - 1, n), rng.integers(1, ny - 1, n)
+    side = rng.integers(0, 3, (n, 2))  # one step below the line, on it, one step above
+    px = np.where(side[:, 0] == 0, np.nextafter(xs[i], np.float32(-np.inf)),
+                  np.where(side[:, 0] == 2, np.nextafter(xs[i], np.float32(np.inf)), xs[i]))
+    py = np.where(side[:, 1] == 0, np.nextafter(ys[j], np.float32(-np.inf)),
+                  np.where(side[:, 1] == 2, np.nextafter(ys[j], np.float32(np.inf)), ys[j]))
+    inside = rng.random(n) < 0.5  # half of them on a line in x only, anywhere along the cell in y
+    py = np.where(inside, ys[j] + rng.random(n).astype(np.float32) * np.float32(dx), py)
+    o = np.stack([px, py, np.full(n, 8.0)], 1).astype(np.float32)
+    d = np.tile(np.float32([0.0, 0.0, -1.0]), (n, 1))
+    t = caster.cast(o, d, Heightfield(h, xs, ys))
+    assert np.all(np.isfinite(t)), f"{np.sum(~np.isfinite(t))} of {n} vertical rays fell through the surface"
+    _agree(t, _open3d(heightmap_mesh(h, x0, y0, dx), o, d))
