@@ -160,22 +160,34 @@ class TransferMixin:
 
     @ti.func
     def _scatter(self, c, e, p, dt, pm, stamp):
-        """P2G of particle p into grid copy c; returns its stencil base's z index."""
+        """P2G of particle p into grid copy c; returns its stencil base's z index.
+
+        A node's momentum w (m v + A (x_i - x_p)), A the affine matrix, is w (m0 + i a_0 + j a_1 + k a_2) with
+        m0 = m v - A fx dx and a_c = dx A[:, c] (x_i - x_p = ((i, j, k) - fx) dx): the sums are built along the
+        stencil's axes, three additions a node instead of a matrix-vector product (the same sum, rounded
+        differently)."""
         xp = self.x[e, p]
         base, fx, w = self._weights(xp)
         stress = (-dt * self.p_vol * self.J[e, p] * 4.0 * self.inv_dx * self.inv_dx) * self.sig[e, p]
         affine = stress + pm * self.C[e, p]
-        mv = pm * self.v[e, p]
+        m0 = pm * self.v[e, p] - affine @ (fx * self.dx)
+        a0 = self.dx * ti.Vector([affine[0, 0], affine[1, 0], affine[2, 0]])
+        a1 = self.dx * ti.Vector([affine[0, 1], affine[1, 1], affine[2, 1]])
+        a2 = self.dx * ti.Vector([affine[0, 2], affine[1, 2], affine[2, 2]])
         for a, b in ti.static(ti.ndrange(3, 3)):
             self.chit[e, base[0] + a, base[1] + b] = 2 * stamp
-        for i, j, k in ti.static(ti.ndrange(3, 3, 3)):
-            offs = ti.Vector([i, j, k])
-            dpos = (offs.cast(ti.f32) - fx) * self.dx
-            wt = w[i][0] * w[j][1] * w[k][2]
-            I = base + offs
-            mom = wt * (mv + affine @ dpos)
-            # plain load/add/store: only this partition's thread writes grid copy c
-            self.g4[c, e, I] = self.g4[c, e, I] + ti.Vector([mom[0], mom[1], mom[2], wt * pm])
+        mi = [m0, m0 + a0, m0 + 2.0 * a0]
+        for i in ti.static(range(3)):
+            mij = [mi[i], mi[i] + a1, mi[i] + 2.0 * a1]
+            for j in ti.static(range(3)):
+                wij = w[i][0] * w[j][1]
+                mijk = [mij[j], mij[j] + a2, mij[j] + 2.0 * a2]
+                for k in ti.static(range(3)):
+                    wt = wij * w[k][2]
+                    mom = wt * mijk[k]
+                    I = base + ti.Vector([i, j, k])
+                    # plain load/add/store: only this partition's thread writes grid copy c
+                    self.g4[c, e, I] = self.g4[c, e, I] + ti.Vector([mom[0], mom[1], mom[2], wt * pm])
         return base[2]
 
     @ti.func
@@ -238,15 +250,32 @@ class TransferMixin:
     def _g2p(self, e, p, dt, zone_on):
         xp = self.x[e, p]
         base, fx, w = self._weights(xp)
+        # v = sum w v_i; C = 4/dx sum w v_i ((i, j, k) - fx)^T = 4/dx (sum w v_i (i, j, k)^T - v fx^T), the first
+        # sum built along the stencil's axes (s_c: the weighted velocities times the node's index along axis c)
         nv = ti.Vector([0.0, 0.0, 0.0])
-        nC = ti.Matrix.zero(ti.f32, 3, 3)
-        for i, j, k in ti.static(ti.ndrange(3, 3, 3)):
-            offs = ti.Vector([i, j, k])
-            dpos = offs.cast(ti.f32) - fx
-            wt = w[i][0] * w[j][1] * w[k][2]
-            gvv = self.gv[e, base + offs]
-            nv += wt * gvv
-            nC += 4.0 * self.inv_dx * wt * gvv.outer_product(dpos)
+        s0 = ti.Vector([0.0, 0.0, 0.0])
+        s1 = ti.Vector([0.0, 0.0, 0.0])
+        s2 = ti.Vector([0.0, 0.0, 0.0])
+        for i in ti.static(range(3)):
+            vi = ti.Vector([0.0, 0.0, 0.0])
+            for j in ti.static(range(3)):
+                wij = w[i][0] * w[j][1]
+                wv0 = wij * w[0][2] * self.gv[e, base + ti.Vector([i, j, 0])]
+                wv1 = wij * w[1][2] * self.gv[e, base + ti.Vector([i, j, 1])]
+                wv2 = wij * w[2][2] * self.gv[e, base + ti.Vector([i, j, 2])]
+                vij = wv0 + wv1 + wv2
+                s2 += wv1 + 2.0 * wv2
+                if ti.static(j == 1):
+                    s1 += vij
+                if ti.static(j == 2):
+                    s1 += 2.0 * vij
+                vi += vij
+            if ti.static(i == 1):
+                s0 += vi
+            if ti.static(i == 2):
+                s0 += 2.0 * vi
+            nv += vi
+        nC = (4.0 * self.inv_dx) * (ti.Matrix.cols([s0, s1, s2]) - nv.outer_product(fx))
         coh = self.coh[e]
         tool = self.tool_on[e]
         if tool and self.has_edge[None]:
