@@ -1,0 +1,67 @@
+"""Isolated cost of update_stress on the active particles' (sigma, C) of the bench push after 1 s (one thread)."""
+import time, numpy as np, taichi as ti
+from soil_mpm import runtime, piles
+rt = runtime.init(threads=1)
+from soil_mpm.config import load_soil_config
+from soil_mpm.solver import MPMSolver
+from soil_mpm.tools import make_bucket
+from soil_mpm.constitutive import update_stress, eigvals, eigvecs, mc_return, diag3
+from lhd_common.drift import load_drift
+cfg = load_soil_config(preset="train")
+s = MPMSolver(1, 40000, cfg, load_drift())
+piles.default_pile(s, 0, "convex")
+s.set_tool_geometry(make_bucket())
+yc, xe = s.pile_edge(0)
+pos = np.array([[float(np.nanmin(xe)) - 0.4, 0.0, 0.08]]); quat = np.array([[0, 0, 0, 1.0]]); vel = np.array([[1.6, 0, 0]])
+s.set_tool_state(pos, quat, vel); s.step(1/128)
+for i in range(128):
+    s.set_tool_state(np.stack([s.tool_pose(0)[0]]), quat, vel); s.step(1/128)
+n = int(s.n_act.to_numpy()[0]); idx = s.alist.to_numpy()[0, :n]
+sig = s.sig.to_numpy()[0, idx]; C = s.C.to_numpy()[0, idx]
+print("active", n)
+N = n
+fs = ti.Matrix.field(3, 3, ti.f32, shape=N); fc = ti.Matrix.field(3, 3, ti.f32, shape=N); out = ti.Matrix.field(3, 3, ti.f32, shape=N)
+fs.from_numpy(sig.astype(np.float32)); fc.from_numpy(C.astype(np.float32))
+lam = float(s.lam.to_numpy()[0]); mu = float(s.mu.to_numpy()[0]); sphi = float(s.sinphi.to_numpy()[0]); coh = float(s.coh.to_numpy()[0])
+dt = 0.0058
+@ti.kernel
+def full():
+    ti.loop_config(serialize=True)
+    for p in range(N):
+        out[p] = update_stress(fs[p], fc[p], dt, lam, mu, 0, sphi, 0.0, coh, -1.0)
+@ti.kernel
+def trial():
+    ti.loop_config(serialize=True)
+    for p in range(N):
+        sg = fs[p]; nC = fc[p]
+        I3 = ti.Matrix.identity(ti.f32, 3)
+        Dm = 0.5 * (nC + nC.transpose()); Wm = 0.5 * (nC - nC.transpose())
+        sg += dt * (lam * Dm.trace() * I3 + 2.0 * mu * Dm + Wm @ sg - sg @ Wm)
+        out[p] = 0.5 * (sg + sg.transpose())
+@ti.kernel
+def eig_only():
+    ti.loop_config(serialize=True)
+    for p in range(N):
+        sg = fs[p]
+        ev = eigvals(sg)
+        out[p] = diag3(ev)
+@ti.kernel
+def eig_vecs():
+    ti.loop_config(serialize=True)
+    for p in range(N):
+        sg = fs[p]
+        ev = eigvals(sg)
+        Q = eigvecs(sg, ev)
+        out[p] = Q
+@ti.kernel
+def recon():
+    ti.loop_config(serialize=True)
+    for p in range(N):
+        Q = fs[p]; w = ti.Vector([Q[0, 0], Q[1, 1], Q[2, 2]])
+        out[p] = Q @ diag3(w) @ Q.transpose()
+for name, k in [("full", full), ("trial", trial), ("eigvals(all)", eig_only), ("eigvals+eigvecs(all)", eig_vecs), ("Q diag Q^T(all)", recon)]:
+    k(); ti.sync()
+    t0 = time.perf_counter()
+    for _ in range(50): k()
+    ti.sync()
+    print(f"{name:24s} {1e9*(time.perf_counter()-t0)/50/N:6.1f} ns/particle")
