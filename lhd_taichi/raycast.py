@@ -131,11 +131,12 @@ def _cast_kernel(serial: bool):
                 t0 = ti.max(t0, 0.0)
                 t1 = ti.min(t1, best)  # cells beyond the nearest box or drift hit cannot hold a nearer hit
                 if t0 <= t1:
-                    p = o + t0 * d
+                    # the entry point in float64 (in float32 it rounds onto a grid line a steep ray is a few um
+                    # beside, and the walk starts in the wrong cell); the cell from the grid's own coordinates
+                    # (the division rounds too): a (near-)vertical ray never leaves its first cell
+                    p = o.cast(ti.f64) + ti.cast(t0, ti.f64) * d.cast(ti.f64)
                     i = ti.min(ti.max(ti.cast(ti.floor((p[0] - xs[0]) / (xs[1] - xs[0])), ti.i32), 0), nx - 2)
                     j = ti.min(ti.max(ti.cast(ti.floor((p[1] - ys[0]) / (ys[1] - ys[0])), ti.i32), 0), ny - 2)
-                    # the division rounds: a point a few um from a grid line can land in the next cell, which a
-                    # (near-)vertical ray never leaves (a crack); the grid's own coordinates decide
                     if i > 0 and p[0] < xs[i]:
                         i -= 1
                     elif i < nx - 2 and p[0] > xs[i + 1]:

@@ -159,7 +159,7 @@ def test_heightfield_scene_equals_the_reference_scene_from_inside_and_outside_th
             assert np.array_equal(t, sc.cast(np.ascontiguousarray(o), d, with_vehicle=veh))
 
 
-def test_vertical_rays_next_to_grid_lines_hit_like_open3d(caster):
+def test_steep_rays_at_grid_lines_hit_like_open3d(caster):
     """Rays straight down (the walk never leaves its first cell) at points one float32 step either side of the
     grid lines and at the grid points: the first cell comes from the grid's coordinates, not from a rounded division
     (before, a point just below a line could be put in the next cell and its ray fell through a crack)."""
@@ -181,3 +181,11 @@ def test_vertical_rays_next_to_grid_lines_hit_like_open3d(caster):
     t = caster.cast(o, d, Heightfield(h, xs, ys))
     assert np.all(np.isfinite(t)), f"{np.sum(~np.isfinite(t))} of {n} vertical rays fell through the surface"
     _agree(t, _open3d(heightmap_mesh(h, x0, y0, dx), o, d))
+    # steep rays a few um to a few cm off the vertical, aimed at grid lines: in float32 their entry point rounds onto
+    # the line the ray passes beside (about 0.3 % of them fell through before the entry point was float64)
+    tgt = np.stack([np.where(rng.random(n) < 0.5, xs[i], xs[i] + rng.random(n) * dx),
+                    np.where(rng.random(n) < 0.5, ys[j], ys[j] + rng.random(n) * dx), np.zeros(n)], 1)
+    off = rng.uniform(-8, 8, (n, 2)) * 10.0 ** rng.uniform(-7, -2, (n, 1))
+    src = tgt + np.concatenate([off, np.full((n, 1), 8.0)], 1)
+    o, d = src.astype(np.float32), (tgt - src).astype(np.float32)
+    _agree(caster.cast(o, d, Heightfield(h, xs, ys)), _open3d(heightmap_mesh(h, x0, y0, dx), o, d))
