@@ -119,12 +119,13 @@ class BoundaryMixin:
         return v, f, tq
 
     @ti.func
-    def _edge_dist(self, e, xp):
+    def _edge_dist2(self, e, xp):
+        """Squared distance of xp to env e's cutting edge (a segment): compared with a squared band, no root."""
         a = self.edge_w[e, 0]
         b = self.edge_w[e, 1]
         ab = b - a
         t = ti.min(1.0, ti.max(0.0, (xp - a).dot(ab) / ti.max(ab.dot(ab), 1e-12)))
-        return (xp - (a + t * ab)).norm()
+        return (xp - (a + t * ab)).norm_sqr()
 
     @ti.func
     def _tool_prepare(self, e):

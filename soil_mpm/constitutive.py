@@ -11,6 +11,9 @@ from .linalg3 import eigvals, eigvecs, sort3, sym_eig
 MODEL_MC, MODEL_DP = 0, 1
 #: relative principal-stress gap below which the eigenvectors are polished (see update_stress)
 POLISH_GAP = 1e-2
+#: relative gap above which a return's stress is rebuilt from spectral projectors instead of eigenvectors
+#: (13 % cheaper a stress update on the bench's push: docs/soil_mpm.md, "Speed design")
+PROJ_GAP = 5e-2
 
 
 @ti.func
@@ -124,22 +127,35 @@ def update_stress(sg, nC, dt, lam, G, model, sinphi, sinpsi, coh, tc):
                 # apex return: isotropic result, no eigenvectors needed
                 sg = ti.min(r0[0], tc if tc >= 0 else r0[0]) * I3
             else:
-                # closed-form eigenvectors; where two principal stresses are close (their
-                # directions then carry an f32 error of order eps |sigma| / gap) they are
-                # polished by one Jacobi sweep on Q^T sigma Q and the return redone on the
-                # polished values. Elsewhere the closed form is used as it is (half the cost
-                # of a yielding particle's update).
-                Q = eigvecs(sg, ev)
                 wv = r0
-                gap = ti.min(ev[0] - ev[1], ev[1] - ev[2])
-                if gap <= POLISH_GAP * (ti.abs(ev[0]) + ti.abs(ev[2]) + coh):
-                    wp, V = sym_eig(Q.transpose() @ sg @ Q, 1)
-                    Q = Q @ V
-                    wp, Q = sort3(wp, Q)
-                    wv = mc_return(wp, lam, G, sinphi, sinpsi, coh)
                 if tc >= 0:
                     wv = ti.min(wv, tc)
-                sg = Q @ diag3(wv) @ Q.transpose()
+                scale = ti.abs(ev[0]) + ti.abs(ev[2]) + coh
+                g01 = ev[0] - ev[1]
+                g12 = ev[1] - ev[2]
+                if ti.min(g01, g12) > PROJ_GAP * scale:
+                    # well separated: sigma = w1 I + (w0 - w1) P0 + (w2 - w1) P2 with the spectral projectors
+                    # P0 = (s - e1)(s - e2) / ((e0 - e1)(e0 - e2)), P2 likewise (no eigenvectors; their f32 error
+                    # is of order eps (scale / gap)^2, below 3e-5 of the scale here)
+                    A2 = sg @ sg
+                    g02 = ev[0] - ev[2]
+                    P0 = (A2 - (ev[1] + ev[2]) * sg + (ev[1] * ev[2]) * I3) * (1.0 / (g01 * g02))
+                    P2 = (A2 - (ev[0] + ev[1]) * sg + (ev[0] * ev[1]) * I3) * (1.0 / (g02 * g12))
+                    sg = wv[1] * I3 + (wv[0] - wv[1]) * P0 + (wv[2] - wv[1]) * P2
+                else:
+                    # closed-form eigenvectors; where two principal stresses are close (their
+                    # directions then carry an f32 error of order eps |sigma| / gap) they are
+                    # polished by one Jacobi sweep on Q^T sigma Q and the return redone on the
+                    # polished values.
+                    Q = eigvecs(sg, ev)
+                    if ti.min(g01, g12) <= POLISH_GAP * scale:
+                        wp, V = sym_eig(Q.transpose() @ sg @ Q, 1)
+                        Q = Q @ V
+                        wp, Q = sort3(wp, Q)
+                        wv = mc_return(wp, lam, G, sinphi, sinpsi, coh)
+                        if tc >= 0:
+                            wv = ti.min(wv, tc)
+                    sg = Q @ diag3(wv) @ Q.transpose()
     else:
         sg = dp_return_tensor(sg, lam, G, sinphi, sinpsi, coh)
         if tc >= 0:

@@ -279,7 +279,7 @@ class TransferMixin:
         coh = self.coh[e]
         tool = self.tool_on[e]
         if tool and self.has_edge[None]:
-            if self._edge_dist(e, xp) < self.edge_band:
+            if self._edge_dist2(e, xp) < self.edge_band * self.edge_band:
                 coh *= self.pen_scale[e]
         Jp = self.J[e, p]
         soft = 1.0
@@ -317,7 +317,9 @@ class TransferMixin:
             near = 0
             if tool:
                 near = self._in_zone(e, xn)
-            if (not near) and nv.norm() < self.v_sleep and nC.norm() * self.dx < self.v_sleep:
+            # squared: no roots (|v| < v_sleep and |C| dx < v_sleep)
+            vs2 = self.v_sleep * self.v_sleep
+            if (not near) and nv.norm_sqr() < vs2 and nC.norm_sqr() * (self.dx * self.dx) < vs2:
                 self.calm[e, p] += dt
                 if self.calm[e, p] >= self.t_sleep:
                     self.state[e, p] = WANT_SLEEP
