@@ -1,19 +1,9 @@
 """Isolated costs inside G2P on the active particles 1 s into the bench push (one thread; the state is not changed:
-results go to scratch fields)."""
+results go to scratch fields). The figures in docs/soil_mpm.md were taken before the merge test compared squared
+norms; this copy follows the solver of the sitting's end."""
 import time, numpy as np, taichi as ti
-from soil_mpm import runtime, piles
-rt = runtime.init(threads=1)
-from soil_mpm.config import load_soil_config
-from soil_mpm.solver import MPMSolver
-from soil_mpm.tools import make_bucket
-from lhd_common.drift import load_drift
-s = MPMSolver(1, 40000, load_soil_config(preset="train"), load_drift())
-piles.default_pile(s, 0, "convex"); s.set_tool_geometry(make_bucket())
-yc, xe = s.pile_edge(0)
-pos = np.array([[float(np.nanmin(xe)) - 0.4, 0.0, 0.08]]); quat = np.array([[0, 0, 0, 1.0]]); vel = np.array([[1.6, 0, 0]])
-s.set_tool_state(pos, quat, vel); s.step(1/128)
-for i in range(128):
-    s.set_tool_state(np.stack([s.tool_pose(0)[0]]), quat, vel); s.step(1/128)
+from push_snapshot import snapshot
+s = snapshot(128)
 n = int(s.n_act.to_numpy()[0]); print("active", n)
 outv = ti.Vector.field(3, ti.f32, shape=40000); outC = ti.Matrix.field(3, 3, ti.f32, shape=40000); outi = ti.field(ti.i32, shape=40000)
 @ti.kernel
@@ -50,7 +40,7 @@ def k_rest(sv: ti.template()):
         xp = sv.x[0, p]; nv = outv[k]; nC = outC[k]; dt = 0.0058
         coh = sv.coh[0]
         if sv.tool_on[0] and sv.has_edge[None]:
-            if sv._edge_dist(0, xp) < sv.edge_band:
+            if sv._edge_dist2(0, xp) < sv.edge_band * sv.edge_band:
                 coh *= sv.pen_scale[0]
         Jp = sv.J[0, p]
         Jn = Jp * (ti.Matrix.identity(ti.f32, 3) + dt * nC).determinant()
@@ -62,7 +52,7 @@ def k_rest(sv: ti.template()):
         elif sv._outside(xn): r = 2
         else:
             near = sv._in_zone(0, xn)
-            if (not near) and nv.norm() < sv.v_sleep and nC.norm() * sv.dx < sv.v_sleep: r = 3
+            if (not near) and nv.norm_sqr() < sv.v_sleep ** 2 and nC.norm_sqr() * sv.dx ** 2 < sv.v_sleep ** 2: r = 3
         outi[k] = r + ti.cast(Jn * coh, ti.i32)
 @ti.kernel
 def k_touch(sv: ti.template()):

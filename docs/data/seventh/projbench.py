@@ -1,19 +1,8 @@
 """update_stress with spectral projectors for well-separated eigenvalues vs the current one: cost and difference."""
 import time, numpy as np, taichi as ti
-from soil_mpm import runtime, piles
-rt = runtime.init(threads=1)
-from soil_mpm.config import load_soil_config
-from soil_mpm.solver import MPMSolver
-from soil_mpm.tools import make_bucket
 from soil_mpm.constitutive import update_stress, eigvals, eigvecs, mc_return, diag3, sym_eig, sort3, POLISH_GAP
-from lhd_common.drift import load_drift
-s = MPMSolver(1, 40000, load_soil_config(preset="train"), load_drift())
-piles.default_pile(s, 0, "convex"); s.set_tool_geometry(make_bucket())
-yc, xe = s.pile_edge(0)
-pos = np.array([[float(np.nanmin(xe)) - 0.4, 0.0, 0.08]]); quat = np.array([[0, 0, 0, 1.0]]); vel = np.array([[1.6, 0, 0]])
-s.set_tool_state(pos, quat, vel); s.step(1/128)
-for i in range(200):
-    s.set_tool_state(np.stack([s.tool_pose(0)[0]]), quat, vel); s.step(1/128)
+from push_snapshot import snapshot
+s = snapshot(200)
 n = int(s.n_act.to_numpy()[0]); idx = s.alist.to_numpy()[0, :n]
 sig = s.sig.to_numpy()[0, idx]; C = s.C.to_numpy()[0, idx]
 print("active", n)

@@ -1,11 +1,14 @@
-"""Cost split of the substep: python split.py VARIANT (base|elastic|noreturn_pretest)"""
+"""Kernel time of the bench push's second 128 steps (Taichi's kernel profiler): python split.py base|elastic|count
+(elastic: the stress update without its return, for the cost split; count: the return map's branches counted).
+SPLIT_THREADS (1), SPLIT_CACHE (0: the offline cache off). Run from the repository root with
+PYTHONPATH=.:docs/data/seventh; a worktree of another commit with its own root first on the path."""
 import sys, time, os
 import numpy as np
 import taichi as ti
 _init = ti.init
 def init(**kw):
     kw["kernel_profiler"] = True
-    kw["offline_cache"] = False
+    kw["offline_cache"] = os.environ.get("SPLIT_CACHE", "0") == "1"
     return _init(**kw)
 ti.init = init
 var = sys.argv[1]
@@ -21,7 +24,7 @@ if var == "elastic":
         return 0.5 * (sg + sg.transpose())
     T.update_stress = us
 from soil_mpm import runtime, piles
-rt = runtime.init(threads=1)
+rt = runtime.init(threads=int(os.environ.get("SPLIT_THREADS", "1")))
 
 if var == "count":
     from soil_mpm.constitutive import eigvals, eigvecs, sort3, sym_eig, mc_return, diag3, POLISH_GAP, MODEL_MC, dp_return_tensor
@@ -75,26 +78,15 @@ if var == "count":
     T.update_stress = us
 
 if var == 'count': mk()
-from soil_mpm.config import load_soil_config
-from soil_mpm.solver import MPMSolver
-from soil_mpm.tools import make_bucket
-from lhd_common.drift import load_drift
-cfg = load_soil_config(preset=sys.argv[2] if len(sys.argv) > 2 else "train")
-s = MPMSolver(1, 40000, cfg, load_drift())
-piles.default_pile(s, 0, "convex")
-s.set_tool_geometry(make_bucket())
-yc, xe = s.pile_edge(0)
-pos = np.array([[float(np.nanmin(xe)) - 0.4, 0.0, 0.08]]); quat = np.array([[0, 0, 0, 1.0]]); vel = np.array([[1.6, 0, 0]])
-s.set_tool_state(pos, quat, vel)
-step = 1 / 128
-s.step(step)
+from push_snapshot import start_push, push_step
+s, quat, vel = start_push(int(os.environ.get("SPLIT_THREADS", "1")))
 for i in range(128):
-    p = np.stack([s.tool_pose(0)[0]]); s.set_tool_state(p, quat, vel); s.step(step)
+    push_step(s, quat, vel)
 ti.sync(); ti.profiler.clear_kernel_profiler_info()
 subs = 0; act = []
 t0 = time.perf_counter()
 for i in range(128):
-    p = np.stack([s.tool_pose(0)[0]]); s.set_tool_state(p, quat, vel); r = s.step(step); subs += r.substeps
+    r = push_step(s, quat, vel); subs += r.substeps
     act.append(s.active_count())
 wall = time.perf_counter() - t0
 ti.sync()

@@ -1,21 +1,8 @@
 """Isolated cost of update_stress on the active particles' (sigma, C) of the bench push after 1 s (one thread)."""
 import time, numpy as np, taichi as ti
-from soil_mpm import runtime, piles
-rt = runtime.init(threads=1)
-from soil_mpm.config import load_soil_config
-from soil_mpm.solver import MPMSolver
-from soil_mpm.tools import make_bucket
 from soil_mpm.constitutive import update_stress, eigvals, eigvecs, mc_return, diag3
-from lhd_common.drift import load_drift
-cfg = load_soil_config(preset="train")
-s = MPMSolver(1, 40000, cfg, load_drift())
-piles.default_pile(s, 0, "convex")
-s.set_tool_geometry(make_bucket())
-yc, xe = s.pile_edge(0)
-pos = np.array([[float(np.nanmin(xe)) - 0.4, 0.0, 0.08]]); quat = np.array([[0, 0, 0, 1.0]]); vel = np.array([[1.6, 0, 0]])
-s.set_tool_state(pos, quat, vel); s.step(1/128)
-for i in range(128):
-    s.set_tool_state(np.stack([s.tool_pose(0)[0]]), quat, vel); s.step(1/128)
+from push_snapshot import snapshot
+s = snapshot(128)
 n = int(s.n_act.to_numpy()[0]); idx = s.alist.to_numpy()[0, :n]
 sig = s.sig.to_numpy()[0, idx]; C = s.C.to_numpy()[0, idx]
 print("active", n)
