@@ -59,6 +59,17 @@ def _cast_kernel(serial: bool):
         return t
 
     @ti.func
+    def cell_of(v, gs: ti.template(), n):
+        """The cell [gs[k], gs[k + 1]] (k in [0, n - 2]) holding coordinate v: the division's guess, corrected
+        against the grid's own coordinates (the division rounds)."""
+        k = ti.min(ti.max(ti.cast(ti.floor((v - gs[0]) / (gs[1] - gs[0])), ti.i32), 0), n - 2)
+        if k > 0 and v < gs[k]:
+            k -= 1
+        elif k < n - 2 and v > gs[k + 1]:
+            k += 1
+        return k
+
+    @ti.func
     def slab(o, d, lo, hi):
         """Entry and exit t of the ray in the axis-aligned box [lo, hi] (t_in > t_out: missed)."""
         t_in = -NO_HIT
@@ -135,16 +146,8 @@ def _cast_kernel(serial: bool):
                     # beside, and the walk starts in the wrong cell); the cell from the grid's own coordinates
                     # (the division rounds too): a (near-)vertical ray never leaves its first cell
                     p = o.cast(ti.f64) + ti.cast(t0, ti.f64) * d.cast(ti.f64)
-                    i = ti.min(ti.max(ti.cast(ti.floor((p[0] - xs[0]) / (xs[1] - xs[0])), ti.i32), 0), nx - 2)
-                    j = ti.min(ti.max(ti.cast(ti.floor((p[1] - ys[0]) / (ys[1] - ys[0])), ti.i32), 0), ny - 2)
-                    if i > 0 and p[0] < xs[i]:
-                        i -= 1
-                    elif i < nx - 2 and p[0] > xs[i + 1]:
-                        i += 1
-                    if j > 0 and p[1] < ys[j]:
-                        j -= 1
-                    elif j < ny - 2 and p[1] > ys[j + 1]:
-                        j += 1
+                    i = cell_of(p[0], xs, nx)
+                    j = cell_of(p[1], ys, ny)
                     si = 1 if d[0] > 0.0 else -1
                     sj = 1 if d[1] > 0.0 else -1
                     ix = 0.0

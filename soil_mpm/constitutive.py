@@ -128,21 +128,13 @@ def update_stress(sg, nC, dt, lam, G, model, sinphi, sinpsi, coh, tc):
                 sg = ti.min(r0[0], tc if tc >= 0 else r0[0]) * I3
             else:
                 wv = r0
-                if tc >= 0:
-                    wv = ti.min(wv, tc)
                 scale = ti.abs(ev[0]) + ti.abs(ev[2]) + coh
                 g01 = ev[0] - ev[1]
                 g12 = ev[1] - ev[2]
-                if ti.min(g01, g12) > PROJ_GAP * scale:
-                    # well separated: sigma = w1 I + (w0 - w1) P0 + (w2 - w1) P2 with the spectral projectors
-                    # P0 = (s - e1)(s - e2) / ((e0 - e1)(e0 - e2)), P2 likewise (no eigenvectors; their f32 error
-                    # is of order eps (scale / gap)^2, below 3e-5 of the scale here)
-                    A2 = sg @ sg
-                    g02 = ev[0] - ev[2]
-                    P0 = (A2 - (ev[1] + ev[2]) * sg + (ev[1] * ev[2]) * I3) * (1.0 / (g01 * g02))
-                    P2 = (A2 - (ev[0] + ev[1]) * sg + (ev[0] * ev[1]) * I3) * (1.0 / (g02 * g12))
-                    sg = wv[1] * I3 + (wv[0] - wv[1]) * P0 + (wv[2] - wv[1]) * P2
-                else:
+                # well separated principal stresses: the spectral projectors below, no eigenvectors
+                projectors = ti.min(g01, g12) > PROJ_GAP * scale
+                Q = I3
+                if not projectors:
                     # closed-form eigenvectors; where two principal stresses are close (their
                     # directions then carry an f32 error of order eps |sigma| / gap) they are
                     # polished by one Jacobi sweep on Q^T sigma Q and the return redone on the
@@ -153,8 +145,17 @@ def update_stress(sg, nC, dt, lam, G, model, sinphi, sinpsi, coh, tc):
                         Q = Q @ V
                         wp, Q = sort3(wp, Q)
                         wv = mc_return(wp, lam, G, sinphi, sinpsi, coh)
-                        if tc >= 0:
-                            wv = ti.min(wv, tc)
+                if tc >= 0:
+                    wv = ti.min(wv, tc)
+                if projectors:
+                    # sigma = w1 I + (w0 - w1) P0 + (w2 - w1) P2, P0 = (s - e1)(s - e2) / ((e0 - e1)(e0 - e2)), P2
+                    # likewise (their f32 error is of order eps (scale / gap)^2, below 3e-5 of the scale here)
+                    A2 = sg @ sg
+                    g02 = ev[0] - ev[2]
+                    P0 = (A2 - (ev[1] + ev[2]) * sg + (ev[1] * ev[2]) * I3) * (1.0 / (g01 * g02))
+                    P2 = (A2 - (ev[0] + ev[1]) * sg + (ev[0] * ev[1]) * I3) * (1.0 / (g02 * g12))
+                    sg = wv[1] * I3 + (wv[0] - wv[1]) * P0 + (wv[2] - wv[1]) * P2
+                else:
                     sg = Q @ diag3(wv) @ Q.transpose()
     else:
         sg = dp_return_tensor(sg, lam, G, sinphi, sinpsi, coh)

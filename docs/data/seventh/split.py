@@ -1,5 +1,6 @@
 """Kernel time of the bench push's second 128 steps (Taichi's kernel profiler): python split.py base|elastic|count
-(elastic: the stress update without its return, for the cost split; count: the return map's branches counted).
+(elastic: the stress update without its return, for the cost split; count: the return map's branches counted, in
+a copy of update_stress as it was before the spectral-projector path, instrumented with counters).
 SPLIT_THREADS (1), SPLIT_CACHE (0: the offline cache off). Run from the repository root with
 PYTHONPATH=.:docs/data/seventh; a worktree of another commit with its own root first on the path."""
 import sys, time, os
@@ -14,14 +15,22 @@ ti.init = init
 var = sys.argv[1]
 import soil_mpm.transfers as T
 import soil_mpm.constitutive as C
+
+
+@ti.func
+def elastic_trial(sg, nC, dt, lam, G):
+    """update_stress's elastic trial (Jaumann rate), symmetrised."""
+    I3 = ti.Matrix.identity(ti.f32, 3)
+    Dm = 0.5 * (nC + nC.transpose())
+    Wm = 0.5 * (nC - nC.transpose())
+    sg += dt * (lam * Dm.trace() * I3 + 2.0 * G * Dm + Wm @ sg - sg @ Wm)
+    return 0.5 * (sg + sg.transpose())
+
+
 if var == "elastic":
     @ti.func
     def us(sg, nC, dt, lam, G, model, sinphi, sinpsi, coh, tc):
-        I3 = ti.Matrix.identity(ti.f32, 3)
-        Dm = 0.5 * (nC + nC.transpose())
-        Wm = 0.5 * (nC - nC.transpose())
-        sg += dt * (lam * Dm.trace() * I3 + 2.0 * G * Dm + Wm @ sg - sg @ Wm)
-        return 0.5 * (sg + sg.transpose())
+        return elastic_trial(sg, nC, dt, lam, G)
     T.update_stress = us
 from soil_mpm import runtime, piles
 rt = runtime.init(threads=int(os.environ.get("SPLIT_THREADS", "1")))
@@ -35,10 +44,7 @@ if var == "count":
     @ti.func
     def us(sg, nC, dt, lam, G, model, sinphi, sinpsi, coh, tc):
         I3 = ti.Matrix.identity(ti.f32, 3)
-        Dm = 0.5 * (nC + nC.transpose())
-        Wm = 0.5 * (nC - nC.transpose())
-        sg += dt * (lam * Dm.trace() * I3 + 2.0 * G * Dm + Wm @ sg - sg @ Wm)
-        sg = 0.5 * (sg + sg.transpose())
+        sg = elastic_trial(sg, nC, dt, lam, G)
         tanphi = sinphi / ti.sqrt(1.0 - sinphi * sinphi)
         den = ti.sqrt(9.0 + 12.0 * tanphi * tanphi)
         I1 = sg.trace()
