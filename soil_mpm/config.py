@@ -142,7 +142,8 @@ class SleepConfig:
     zone_margin: float = 0.64            # m: the zone is the tool's bounding box grown by this on every side
     v_sleep: float = 0.05                # m/s: an active particle outside the zone slower than this ...
     t_sleep: float = 0.1                 # s: ... for this long merges into the terrain
-    v_wake: float = 0.05                 # m/s: terrain wakes when a grid node next to it moves faster
+    v_wake: float = 0.2                  # m/s: terrain wakes when a grid node next to it moves faster (0.05 until
+                                         # 24 Dec: the soft pile's elastic creep woke half the front; docs, waking)
     a_wake: float = 2.0                  # m/s^2: ... or when a static node's unbalanced acceleration exceeds this
     check_every: int = 8                 # substeps between merge/activation passes (31 ms at dt 3.9 ms)
 
