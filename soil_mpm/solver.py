@@ -22,6 +22,7 @@ list, the static terrain, merging and activation), `transfers` (P2G, the grid pa
 
 
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,6 +38,7 @@ from .boundary import BoundaryMixin
 from .config import SoilConfig, load_soil_config
 from .constitutive import MODEL_DP, MODEL_MC
 from .transfers import TransferMixin
+from .step import StepMixin
 from .zone import ACTIVE, ASLEEP, BLOCK, EMPTY, FAILED, MASS_SCALE, WANT_SLEEP, ZoneMixin
 
 PAD = 3  # grid cells beyond the domain on every side
@@ -98,7 +100,7 @@ def _quat_from_matrix(R: np.ndarray) -> np.ndarray:
 
 
 @ti.data_oriented
-class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
+class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin, StepMixin):
     """N soils in one drift-end domain. Each instance compiles its kernels: build one per shape and process, or
     borrow them from `soil_mpm.pool` (reinit() makes a used solver as new).
 
@@ -120,6 +122,11 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
         #: instead: waking the pool costs more than half of its work (docs/soil_mpm.md, "Speed design"); the same
         #: partitions in the same order either way, so the same bits (tests/soil/test_threads.py)
         self.serial_p2g_below = SERIAL_P2G_BELOW
+        #: the whole step in one launch (k_step, step.py) on the CPU; LHD_SOIL_ONE_LAUNCH=0: a launch a phase
+        ol = os.environ.get("LHD_SOIL_ONE_LAUNCH", "1")
+        if ol not in ("0", "1"):
+            raise ValueError(f"LHD_SOIL_ONE_LAUNCH must be 0 or 1, got {ol!r}")
+        self.one_launch = ol == "1" and rt["arch"] == "cpu"
         self.cfg = cfg if cfg is not None else load_soil_config()
         self.drift = drift if drift is not None else load_drift()
         c, d = self.cfg, self.drift
@@ -163,6 +170,8 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
             raise ValueError(f"sleep.zone_margin = {self.zone_margin} m is smaller than one grid cell ({dx} m): "
                              "the zone must hold the tool's contact shell and the soil around it")
         self.K = int(c.resolution.p2g_partitions)
+        #: k_step's tasks (step.py): one a pool thread, at most one a P2G partition; 1 where the loops are serialised
+        self.step_tasks = 1 if self.serial else max(1, min(int(rt["threads"]), self.K))
         self.j_loose = float(c.material.loose_volume_ratio)
         self.loose_soft = bool(c.material.loose_softening)
         E, P, G3 = self.E, self.P, (self.E, self.NX, self.NY, self.NZ)
@@ -238,12 +247,15 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
         self.err_nan = ti.field(ti.i32, shape=E)
         self.err_esc = ti.field(ti.i32, shape=E)
         self.err_first = ti.field(ti.i32, shape=E)
+        # --- k_step's spin barrier (step.py): arrivals, sense
+        self.bar = ti.field(ti.i32, shape=2)
         # the kernels launched every soil step, without Taichi's per-call Python (soil_mpm/launch.py)
         self._fk_p2g, self._fk_substep, self._fk_zone_update = fast(self.k_p2g), fast(self.k_substep), \
             fast(self.k_zone_update)
         self._fk_readback, self._fk_tool_upload, self._fk_get_x = fast(self.k_readback), fast(self.k_tool_upload), \
             fast(self.k_get_x)
         self._fk_column_tops = fast(self.k_column_tops)
+        self._fk_step = fast(self.k_step)
 
         self._init_state()
 
@@ -758,27 +770,13 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
             dt = duration / n
         # the step's impulses and grid speed start at zero (reset by the last step's k_readback)
         zone_on = 1 if d["sleep_on"] else 0
-        p2g, substep, zone_update = d["_fk_p2g"], d["_fk_substep"], d["_fk_zone_update"]
-        # the active count at the last step's end (this step's start but for the host's own edits: a schedule only)
-        serial_p2g = d["serial"] or int(d["_rb"][:, RB_NACT].max()) < d["serial_p2g_below"]
-        count, stamp, every = d["_substep_count"], d["_stamp"], d["check_every"]
-        try:
-            for k in range(n):
-                count += 1
-                stamp += 1  # never reset (but by reset(), which clears chit): stamps only grow
-                check = count % every == 0
-                if k == 0:
-                    p2g(dt, stamp, serial_p2g)
-                # the next substep's P2G is fused into this one's G2P unless the active set may
-                # change (check substeps) or the step ends (the next dt is not known yet)
-                fuse = not (check or k == n - 1)
-                substep(dt, damping, 1 if check else 0, zone_on, stamp, fuse)
-                if check:
-                    zone_update(zone_on, stamp)
-                    if k < n - 1:
-                        p2g(dt, stamp + 1, serial_p2g)
-        finally:
-            d["_substep_count"], d["_stamp"] = count, stamp
+        count, stamp = d["_substep_count"], d["_stamp"]
+        # stamps (of the visited grid columns) only grow, but for reset() which clears them
+        d["_substep_count"], d["_stamp"] = count + n, stamp + n
+        if d["one_launch"]:
+            d["_fk_step"](n, dt, damping, count, stamp, d["check_every"], zone_on, d["step_tasks"])
+        else:
+            self._substeps_launched(n, dt, damping, count, stamp, zone_on)
         rb = d["_rb"]
         d["_fk_readback"](rb)
         d["time"] += duration
@@ -789,6 +787,30 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin):
         f = rb[:, RB_F:RB_F + 3] / (n * dt)
         t = rb[:, RB_T:RB_T + 3] / (n * dt)
         return StepResult(force=f, torque=t, substeps=n, dt=dt)
+
+    def _substeps_launched(self, n: int, dt: float, damping: float, count: int, stamp: int, zone_on: int) -> None:
+        """The step's n substeps as separate launches (off the CPU, where k_step's spin barrier is not safe: GPU
+        threads of one launch need not run at the same time; on the CPU with LHD_SOIL_ONE_LAUNCH=0): the P2G, a
+        substep (its grid pass and G2P, fused with the next P2G where the active set cannot change) and, on check
+        substeps, the zone update (merge, activation, the lists)."""
+        d = self.__dict__
+        p2g, substep, zone_update = d["_fk_p2g"], d["_fk_substep"], d["_fk_zone_update"]
+        # the active count at the last step's end (this step's start but for the host's own edits: a schedule only)
+        serial_p2g = d["serial"] or int(d["_rb"][:, RB_NACT].max()) < d["serial_p2g_below"]
+        every = d["check_every"]
+        for k in range(n):
+            count += 1
+            stamp += 1
+            check = count % every == 0
+            if k == 0:
+                p2g(dt, stamp, serial_p2g)
+            # the next substep's P2G is fused into this one's G2P unless the active set may
+            # change (check substeps) or the step ends (the next dt is not known yet)
+            substep(dt, damping, 1 if check else 0, zone_on, stamp, not (check or k == n - 1))
+            if check:
+                zone_update(zone_on, stamp)
+                if k < n - 1:
+                    p2g(dt, stamp + 1, serial_p2g)
 
     @ti.kernel
     def k_readback(self, rb: ti.types.ndarray()):

@@ -42,17 +42,78 @@ class TransferMixin:
         thread (the same partitions in the same order, so the same bits as on the pool)."""
         ti.loop_config(block_dim=1, block_dim_adaptive=False, serialize=serial)  # one task a partition
         for e, c in ti.ndrange(self.E, self.K):
-            lo, hi, pm = self._partition(e, c)
-            zlo = self.NZ
-            zhi = -1
-            for k in range(lo, hi):
-                p = self.alist[e, k]
-                if self.state[e, p] != FAILED:  # frozen until the list is compacted
+            self._p2g_part(e, c, dt, stamp)
+
+    @ti.func
+    def _p2g_part(self, e, c, dt, stamp):
+        """P2G of partition c of env e's active list into grid copy c, and the partition's stencil z range."""
+        lo, hi, pm = self._partition(e, c)
+        zlo = self.NZ
+        zhi = -1
+        for k in range(lo, hi):
+            p = self.alist[e, k]
+            if self.state[e, p] != FAILED:  # frozen until the list is compacted
+                bz = self._scatter(c, e, p, dt, pm, stamp)
+                zlo = ti.min(zlo, bz)
+                zhi = ti.max(zhi, bz)
+        self.zr[c, e, 0] = zlo
+        self.zr[c, e, 1] = zhi
+
+    @ti.func
+    def _g2p_scatter_part(self, e, c, dt, zone_on, stamp):
+        """G2P of partition c of env e, each particle followed by its P2G for the next substep (stamp)."""
+        lo, hi, pm = self._partition(e, c)
+        zlo = self.NZ
+        zhi = -1
+        for k in range(lo, hi):
+            p = self.alist[e, k]
+            if self.state[e, p] != FAILED:
+                self._g2p(e, p, dt, zone_on)
+                if self.state[e, p] != FAILED:
                     bz = self._scatter(c, e, p, dt, pm, stamp)
                     zlo = ti.min(zlo, bz)
                     zhi = ti.max(zhi, bz)
-            self.zr[c, e, 0] = zlo
-            self.zr[c, e, 1] = zhi
+        self.zr[c, e, 0] = zlo
+        self.zr[c, e, 1] = zhi
+
+    @ti.func
+    def _g2p_part(self, e, c, dt, zone_on):
+        """G2P of partition c of env e (no scatter after it)."""
+        lo, hi, pm = self._partition(e, c)
+        for k in range(lo, hi):
+            p = self.alist[e, k]
+            if self.state[e, p] != FAILED:
+                self._g2p(e, p, dt, zone_on)
+
+    @ti.func
+    def _tool_reaction(self, e, dt, check, stamp):
+        """Env e's tool reaction and fastest node summed over the visited columns (in column order), the check
+        substep's column box, and the tool advanced by dt."""
+        fs = ti.Vector([0.0, 0.0, 0.0], ti.f64)
+        ts = ti.Vector([0.0, 0.0, 0.0], ti.f64)
+        vm = self.vmax_step[e]
+        for i, j in ti.ndrange(self.NX, self.NY):
+            if self.chit[e, i, j] >= 2 * stamp:
+                fs += self.col_f[e, i, j].cast(ti.f64)
+                ts += self.col_t[e, i, j].cast(ti.f64)
+                vm = ti.max(vm, self.col_v[e, i, j])
+        self.vmax_step[e] = vm
+        if check:  # the columns' bounding box, for the activation test after it (zone.py)
+            i0, i1, j0, j1 = self.NX, -1, self.NY, -1
+            for i, j in ti.ndrange(self.NX, self.NY):
+                if self.chit[e, i, j] >= 2 * stamp:
+                    i0 = ti.min(i0, i)
+                    i1 = ti.max(i1, i)
+                    j0 = ti.min(j0, j)
+                    j1 = ti.max(j1, j)
+            self.cbox[e, 0] = i0
+            self.cbox[e, 1] = i1
+            self.cbox[e, 2] = j0
+            self.cbox[e, 3] = j1
+        if self.tool_on[e]:
+            self.imp_f[e] += fs * dt
+            self.imp_t[e] += ts * dt
+            self._tool_advance(e, dt)
 
     @ti.func
     def _partition(self, e, c):
@@ -79,48 +140,12 @@ class TransferMixin:
         # 2. the tool's reaction and the grid speed; advance the tool (serial: small)
         ti.loop_config(serialize=True)
         for e in range(self.E):
-            fs = ti.Vector([0.0, 0.0, 0.0], ti.f64)
-            ts = ti.Vector([0.0, 0.0, 0.0], ti.f64)
-            vm = self.vmax_step[e]
-            for i, j in ti.ndrange(self.NX, self.NY):
-                if self.chit[e, i, j] >= 2 * stamp:
-                    fs += self.col_f[e, i, j].cast(ti.f64)
-                    ts += self.col_t[e, i, j].cast(ti.f64)
-                    vm = ti.max(vm, self.col_v[e, i, j])
-            self.vmax_step[e] = vm
-            if check:  # the columns' bounding box, for the activation test after it (zone.py)
-                i0, i1, j0, j1 = self.NX, -1, self.NY, -1
-                for i, j in ti.ndrange(self.NX, self.NY):
-                    if self.chit[e, i, j] >= 2 * stamp:
-                        i0 = ti.min(i0, i)
-                        i1 = ti.max(i1, i)
-                        j0 = ti.min(j0, j)
-                        j1 = ti.max(j1, j)
-                self.cbox[e, 0] = i0
-                self.cbox[e, 1] = i1
-                self.cbox[e, 2] = j0
-                self.cbox[e, 3] = j1
-            if self.tool_on[e]:
-                self.imp_f[e] += fs * dt
-                self.imp_t[e] += ts * dt
-                self._tool_advance(e, dt)
+            self._tool_reaction(e, dt, check, stamp)
         # 3. G2P (stress update, advection, errors, the merge test) [+ P2G of the next substep]
         if ti.static(scatter_next):
             ti.loop_config(block_dim=1, block_dim_adaptive=False, serialize=self.serial)  # one task a partition
             for e, c in ti.ndrange(self.E, self.K):
-                lo, hi, pm = self._partition(e, c)
-                zlo = self.NZ
-                zhi = -1
-                for k in range(lo, hi):
-                    p = self.alist[e, k]
-                    if self.state[e, p] != FAILED:
-                        self._g2p(e, p, dt, zone_on)
-                        if self.state[e, p] != FAILED:
-                            bz = self._scatter(c, e, p, dt, pm, stamp + 1)
-                            zlo = ti.min(zlo, bz)
-                            zhi = ti.max(zhi, bz)
-                self.zr[c, e, 0] = zlo
-                self.zr[c, e, 1] = zhi
+                self._g2p_scatter_part(e, c, dt, zone_on, stamp + 1)
         else:
             ti.loop_config(serialize=self.serial)
             for e, k in ti.ndrange(self.E, self.nmax_act[None]):

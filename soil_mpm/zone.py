@@ -147,14 +147,7 @@ class ZoneMixin:
         ti.loop_config(serialize=True)
         for e, k in ti.ndrange(self.E, self.nmax_act[None]):
             if k < self.n_act[e]:
-                p = self.alist[e, k]
-                if self.state[e, p] == WANT_SLEEP:
-                    self.v[e, p] = ti.Vector([0.0, 0.0, 0.0])
-                    self.C[e, p] = ti.Matrix.zero(ti.f32, 3, 3)
-                    self.state[e, p] = ASLEEP
-                    self._static_add(e, p, 1)
-                    self._block_grow(e, p)
-                    self.changed[e] = 1
+                self._merge(e, self.alist[e, k])
         # activation (terrain): a cheap test per terrain particle of each block whose box may meet the zone or
         # the unbalanced columns; O(pile / BLOCK) + O(blocks near the tool) every check_every substeps. The
         # per-substep loops never visit the terrain.
@@ -163,26 +156,50 @@ class ZoneMixin:
             self._zone_world_box(e)
         ti.loop_config(serialize=self.serial)
         for e, b in ti.ndrange(self.E, (self.nmax_part[None] + BLOCK - 1) // BLOCK):
-            p0 = b * BLOCK
-            scan = 0
-            if p0 < self.n_part[e]:
-                if zone_on == 0:
-                    scan = 1
-                else:
-                    scan = self._block_may_wake(e, b)
-            if scan:
-                for p in range(p0, ti.min(p0 + BLOCK, self.n_part[e])):
-                    if self.state[e, p] == ASLEEP:
-                        self._try_wake(e, p, zone_on, stamp)
+            self._scan_block(e, b, zone_on, stamp)
         ti.loop_config(serialize=True)
         for e in range(self.E):
             self.full_check[e] = 0
         self._f_compact()
 
     @ti.func
+    def _merge(self, e, p):
+        """Active particle p of env e joins the terrain if its merge test asked to (WANT_SLEEP)."""
+        if self.state[e, p] == WANT_SLEEP:
+            self.v[e, p] = ti.Vector([0.0, 0.0, 0.0])
+            self.C[e, p] = ti.Matrix.zero(ti.f32, 3, 3)
+            self.state[e, p] = ASLEEP
+            self._static_add(e, p, 1)
+            self._block_grow(e, p)
+            self.changed[e] = 1
+
+    @ti.func
+    def _scan_block(self, e, b, zone_on, stamp):
+        """The activation test of block b's terrain particles, if the block's box may meet the zone or the
+        unbalanced columns."""
+        p0 = b * BLOCK
+        scan = 0
+        if p0 < self.n_part[e]:
+            if zone_on == 0:
+                scan = 1
+            else:
+                scan = self._block_may_wake(e, b)
+        if scan:
+            for p in range(p0, ti.min(p0 + BLOCK, self.n_part[e])):
+                if self.state[e, p] == ASLEEP:
+                    self._try_wake(e, p, zone_on, stamp)
+
+    @ti.func
     def _f_compact(self):
         """Rebuild the active list of every env flagged in ``changed`` (particle order)."""
         ti.loop_config(serialize=True)
+        for _ in range(1):
+            self._compact_all()
+
+    @ti.func
+    def _compact_all(self):
+        """The body of _f_compact, for a caller already inside a loop (soil_mpm/step.py)."""
+        m = 0
         for e in range(self.E):
             if self.changed[e]:
                 cnt = 0
@@ -192,12 +209,8 @@ class ZoneMixin:
                         cnt += 1
                 self.n_act[e] = cnt
                 self.changed[e] = 0
-        ti.loop_config(serialize=True)
-        for _ in range(1):
-            m = 0
-            for e in range(self.E):
-                m = ti.max(m, self.n_act[e])
-            self.nmax_act[None] = m
+            m = ti.max(m, self.n_act[e])
+        self.nmax_act[None] = m
 
     @ti.kernel
     def k_terrain_rebuild(self, e: ti.i32):

@@ -22,10 +22,12 @@ import pytest
 from lhd_taichi.alc import ALC
 from lhd_taichi.config import load_env_config
 
-# the reference's world: CFL 0.5 (the train presets' CFL until 23 Dec, 0.7 since). The test checks the measurement
-# paths against a loading recorded before them, not the world's calibration: the longer substep's effect on loadings
-# is measured on 40 paired loadings (docs/soil_mpm.md, "Speed design": a longer substep)
-CFG = load_env_config("env_test", {"soil_overrides": {"resolution": {"cfl": 0.5}}})
+# the reference's world: CFL 0.5 (the train presets' CFL until 23 Dec, 0.7 since) and terrain waking at 0.05 m/s (0.2
+# since 24 Dec). The test checks the measurement paths against a loading recorded before them, not the world's
+# calibration: the longer substep's effect on loadings is measured on 40 paired loadings (docs/soil_mpm.md, "Speed
+# design": a longer substep), the waking speed's on the 200 paired loadings of the soak (the same file, "Activation
+# elsewhere": +0.61 +- 0.18 s a loading; this loading took 9.81 s with 0.2 m/s)
+CFG = load_env_config("env_test", {"soil_overrides": {"resolution": {"cfl": 0.5}, "sleep": {"v_wake": 0.05}}})
 REF = {"mass": 8507.832892, "duration": 8.75, "energy": 1211786.25, "position_error": 0.0426}
 TOL = {"mass_rel": 0.10, "duration_s": 1.0, "energy_rel": 0.20}
 

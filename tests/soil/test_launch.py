@@ -100,6 +100,7 @@ def test_a_dig_with_direct_launches_gives_the_normal_calls_bits(solver, block, m
     for a, b in zip(normal, direct):
         assert np.array_equal(a, b)
     # the dig's kernels went the direct way (an entry per signature, none refused)
-    for fk in (s._fk_p2g, s._fk_substep, s._fk_zone_update, s._fk_readback, s._fk_tool_upload):
+    stepping = (s._fk_step,) if s.one_launch else (s._fk_p2g, s._fk_substep, s._fk_zone_update)
+    for fk in stepping + (s._fk_readback, s._fk_tool_upload):
         assert fk.cache and all(v is not None for v in fk.cache.values())
     s.reinit()

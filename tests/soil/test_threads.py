@@ -4,8 +4,10 @@ thread and in another with two gives the same particles, stresses and tool force
 thread count once per process, hence the subprocesses.
 
 With `LHD_TI_SERIAL_LOOPS=1` a one-thread run serialises the kernels' loops (`soil_mpm.runtime._serial_loops`):
-the same iterations in the same order, but compiled as serial code, so LLVM may round a few operations
-differently; the dig then agrees with the parallel schedule's to rounding, and is itself reproducible."""
+the same iterations in the same order. With the step in one launch (soil_mpm/step.py, the CPU's default) that is
+the same code with one task and the same bits; with a launch a phase (`LHD_SOIL_ONE_LAUNCH=0`, the path off the
+CPU) the serial code compiles differently, so LLVM may round a few operations differently; the dig then agrees
+with the parallel schedule's to rounding, and is itself reproducible."""
 import ast
 import os
 import subprocess
@@ -42,12 +44,13 @@ print("THREADS", rt["threads"], "MAXACT", int(act.max()), "HASH", h.hexdigest(),
 
 
 def _run(threads: int, serial: int, tmp_path, pin: int = 1, pinned: list | None = None,
-         p2g_serial_below: int | None = None) -> tuple[str, dict]:
-    env = dict(os.environ, LHD_TI_THREADS=str(threads), LHD_TI_SERIAL_LOOPS=str(serial), LHD_TI_PIN_THREADS=str(pin))
+         p2g_serial_below: int | None = None, one_launch: int = 1) -> tuple[str, dict]:
+    env = dict(os.environ, LHD_TI_THREADS=str(threads), LHD_TI_SERIAL_LOOPS=str(serial), LHD_TI_PIN_THREADS=str(pin),
+               LHD_SOIL_ONE_LAUNCH=str(one_launch))
     if p2g_serial_below is not None:
         env["TEST_SERIAL_P2G_BELOW"] = str(p2g_serial_below)
     env.setdefault("TI_OFFLINE_CACHE_FILE_PATH", str(ROOT / ".cache" / "taichi"))
-    out_npz = tmp_path / f"dig_t{threads}_s{serial}_p{pin}_b{p2g_serial_below}.npz"
+    out_npz = tmp_path / f"dig_t{threads}_s{serial}_p{pin}_b{p2g_serial_below}_o{one_launch}.npz"
     out = subprocess.run([sys.executable, "-c", SCRIPT, str(ROOT), str(Path(__file__).parent), str(threads),
                           str(out_npz)], capture_output=True, text=True, env=env, timeout=600, cwd=str(ROOT))
     assert out.returncode == 0, out.stderr[-3000:]
@@ -65,9 +68,23 @@ def test_one_and_two_threads_give_the_same_dig_to_the_bit(tmp_path):
 
 
 def test_the_p2g_on_the_calling_thread_or_on_the_pool_gives_the_same_dig(tmp_path):
-    """Two threads: the P2G of a small active set runs on the calling thread (MPMSolver.serial_p2g_below), a large
-    one on the pool; the same partitions in the same order, so the same bits either way."""
-    assert _run(2, 0, tmp_path, p2g_serial_below=0)[0] == _run(2, 0, tmp_path, p2g_serial_below=10 ** 9)[0]
+    """The step as separate launches (LHD_SOIL_ONE_LAUNCH=0, the path off the CPU), two threads: the P2G of a small
+    active set runs on the calling thread (MPMSolver.serial_p2g_below), a large one on the pool; the same partitions
+    in the same order, so the same bits either way."""
+    assert _run(2, 0, tmp_path, p2g_serial_below=0, one_launch=0)[0] == \
+        _run(2, 0, tmp_path, p2g_serial_below=10 ** 9, one_launch=0)[0]
+
+
+def test_one_launch_and_separate_launches_agree_to_rounding(tmp_path):
+    """soil_mpm/step.py's one-launch step against the launch-a-phase path (the GPU's): the same functions in a
+    different kernel, so LLVM may round a few operations differently; the same particles in the zone and the same
+    tool force to rounding over the dig."""
+    _, a = _run(2, 0, tmp_path, one_launch=1)
+    _, b = _run(2, 0, tmp_path, one_launch=0)
+    assert np.array_equal(a["act"], b["act"])
+    fa, fb = np.asarray(a["f"]), np.asarray(b["f"])
+    assert np.abs(fa - fb).max() <= 1e-3 * np.abs(fb).max() + 1e-6, (fa - fb)
+    assert np.abs(a["x"] - b["x"]).max() < 1e-4  # m
 
 
 def test_two_threads_pin_one_pool_worker_per_core_and_keep_the_bits(tmp_path):
@@ -85,11 +102,19 @@ def test_two_threads_pin_one_pool_worker_per_core_and_keep_the_bits(tmp_path):
     assert off[0] == 0 and off[1] == [], off
 
 
-def test_serial_loops_reproduce_and_agree_with_the_parallel_schedule(tmp_path):
-    h1, a = _run(1, 1, tmp_path)
-    h2, _ = _run(1, 1, tmp_path)
+def test_serial_loops_give_the_parallel_schedules_bits(tmp_path):
+    """With the step in one launch (soil_mpm/step.py) the serialised kernel is the parallel one's code with one task:
+    the same bits (on the launch-a-phase path the two compile differently and agree to rounding, checked below)."""
+    h1, _ = _run(1, 1, tmp_path)
+    assert h1 == _run(1, 1, tmp_path)[0]  # deterministic
+    assert h1 == _run(1, 0, tmp_path)[0] == _run(2, 0, tmp_path)[0]
+
+
+def test_serial_loops_reproduce_and_agree_with_the_parallel_schedule_on_separate_launches(tmp_path):
+    h1, a = _run(1, 1, tmp_path, one_launch=0)
+    h2, _ = _run(1, 1, tmp_path, one_launch=0)
     assert h1 == h2  # deterministic
-    _, b = _run(1, 0, tmp_path)
+    _, b = _run(1, 0, tmp_path, one_launch=0)
     # the same particles in the zone and the same tool force, to rounding (f32, 24 steps of a dig)
     assert np.array_equal(a["act"], b["act"])
     fa, fb = np.asarray(a["f"]), np.asarray(b["f"])
