@@ -103,10 +103,11 @@ def _serial_loops(arch: str, threads: int) -> bool:
     On the CPU Taichi's launching thread runs no parallel loop itself: it hands each one to the thread pool and sleeps
     until the pool is done, even with one pool thread, so a one-thread run pays two thread switches per parallel
     loop (about 90 a control step). On this project's 2-core VMs that cost 19 % of a one-thread env step's CPU
-    (median of 7 alternated pairs, 23 Dec; docs/soil_mpm.md, "Speed design"). Serial code is compiled separately and
-    rounds a few operations differently, so a one-thread run's bits differ from a multi-thread run's (which do not
-    depend on the thread count); each is reproducible, and the pile cache keeps their piles apart
-    (`piles.pile_cache_key`). It applies only with one CPU thread."""
+    (median of 7 alternated pairs, 23 Dec; docs/soil_mpm.md, "Speed design"). Serial code is compiled separately; the
+    soil step in one launch (soil_mpm/step.py, the CPU's default since 24 Dec) gives the same bits either way, the
+    launch-a-phase path (LHD_SOIL_ONE_LAUNCH=0) and other kernels may round a few operations differently; each is
+    reproducible, and the pile cache keeps the two schedules' piles apart (`piles.pile_cache_key`). It applies only
+    with one CPU thread."""
     env = os.environ.get("LHD_TI_SERIAL_LOOPS", "1")
     if env not in ("0", "1"):
         raise RuntimeConfigError(f"soil_mpm.runtime.init: LHD_TI_SERIAL_LOOPS must be 0 or 1, got {env!r}")
