@@ -47,43 +47,38 @@ class TransferMixin:
     @ti.func
     def _p2g_part(self, e, c, dt, stamp):
         """P2G of partition c of env e's active list into grid copy c, and the partition's stencil z range."""
+        self._part_pass(e, c, dt, 0, stamp, False, True)
+
+    @ti.func
+    def _g2p_scatter_part(self, e, c, dt, zone_on, stamp):
+        """G2P of partition c of env e, each particle followed by its P2G for the next substep (stamp)."""
+        self._part_pass(e, c, dt, zone_on, stamp, True, True)
+
+    @ti.func
+    def _g2p_part(self, e, c, dt, zone_on):
+        """G2P of partition c of env e (no scatter after it)."""
+        self._part_pass(e, c, dt, zone_on, 0, True, False)
+
+    @ti.func
+    def _part_pass(self, e, c, dt, zone_on, stamp, gather: ti.template(), scatter: ti.template()):
+        """Partition c of env e's active list, particle by particle: its G2P (gather), then its P2G into grid copy
+        c (scatter, columns stamped 2*stamp), skipping failed particles; with scatter, the stencils' z range."""
         lo, hi, pm = self._partition(e, c)
         zlo = self.NZ
         zhi = -1
         for k in range(lo, hi):
             p = self.alist[e, k]
             if self.state[e, p] != FAILED:  # frozen until the list is compacted
-                bz = self._scatter(c, e, p, dt, pm, stamp)
-                zlo = ti.min(zlo, bz)
-                zhi = ti.max(zhi, bz)
-        self.zr[c, e, 0] = zlo
-        self.zr[c, e, 1] = zhi
-
-    @ti.func
-    def _g2p_scatter_part(self, e, c, dt, zone_on, stamp):
-        """G2P of partition c of env e, each particle followed by its P2G for the next substep (stamp)."""
-        lo, hi, pm = self._partition(e, c)
-        zlo = self.NZ
-        zhi = -1
-        for k in range(lo, hi):
-            p = self.alist[e, k]
-            if self.state[e, p] != FAILED:
-                self._g2p(e, p, dt, zone_on)
-                if self.state[e, p] != FAILED:
-                    bz = self._scatter(c, e, p, dt, pm, stamp)
-                    zlo = ti.min(zlo, bz)
-                    zhi = ti.max(zhi, bz)
-        self.zr[c, e, 0] = zlo
-        self.zr[c, e, 1] = zhi
-
-    @ti.func
-    def _g2p_part(self, e, c, dt, zone_on):
-        """G2P of partition c of env e (no scatter after it)."""
-        lo, hi, pm = self._partition(e, c)
-        for k in range(lo, hi):
-            p = self.alist[e, k]
-            if self.state[e, p] != FAILED:
-                self._g2p(e, p, dt, zone_on)
+                if ti.static(gather):
+                    self._g2p(e, p, dt, zone_on)
+                if ti.static(scatter):
+                    if self.state[e, p] != FAILED:
+                        bz = self._scatter(c, e, p, dt, pm, stamp)
+                        zlo = ti.min(zlo, bz)
+                        zhi = ti.max(zhi, bz)
+        if ti.static(scatter):
+            self.zr[c, e, 0] = zlo
+            self.zr[c, e, 1] = zhi
 
     @ti.func
     def _tool_reaction(self, e, dt, check, stamp):
