@@ -1,9 +1,10 @@
-"""The MLS-MPM muck solver: N independent soils (environments) stepped in one kernel launch
-per substep, with an active zone around each tool (soil_mpm/zone.py).
+"""The MLS-MPM muck solver: N independent soils (environments) stepped together (on the CPU a whole
+step in one kernel launch, soil_mpm/step.py), with an active zone around each tool (soil_mpm/zone.py).
 
 Module map: `constitutive` (elasticity and the Mohr–Coulomb / Drucker–Prager return maps),
 `linalg3` (3x3 eigen-decompositions), `boundary` (drift walls and the tool), `zone` (the active
-list, the static terrain, merging and activation), `transfers` (P2G, the grid pass, G2P), this module
+list, the static terrain, merging and activation), `transfers` (P2G, the grid pass, G2P), `step`
+(the step's substeps in one launch: persistent tasks at a spin barrier), this module
 (fields, the substep schedule, the host API); `pool` lends solvers for reuse (each instance compiles). Formulation: docs/soil_mpm.md. In brief:
 
 * MLS-MPM / APIC with quadratic B-splines on a dense grid covering the drift's end; all fields
