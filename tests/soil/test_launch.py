@@ -104,3 +104,12 @@ def test_a_dig_with_direct_launches_gives_the_normal_calls_bits(solver, block, m
     for fk in stepping + (s._fk_readback, s._fk_tool_upload):
         assert fk.cache and all(v is not None for v in fk.cache.values())
     s.reinit()
+
+
+def test_a_bad_one_launch_setting_is_named(monkeypatch):
+    """LHD_SOIL_ONE_LAUNCH takes 0 or 1 (soil_mpm/step.py); anything else is refused before the solver allocates."""
+    import pytest
+    from soil_mpm.solver import MPMSolver
+    monkeypatch.setenv("LHD_SOIL_ONE_LAUNCH", "yes")
+    with pytest.raises(ValueError, match="LHD_SOIL_ONE_LAUNCH"):
+        MPMSolver(1, 100)
