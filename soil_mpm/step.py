@@ -104,3 +104,55 @@ class StepMixin:
                     if k < n - 1:
                         self._p2g_task(t, T, dt, stamp + 1)
                         sense = self._barrier(sense, T)
+
+
+class TaskSchedule:
+    """The host's choice of k_step's task count, between 1 and `t_max`, by measured cost.
+
+    Why: the T tasks of k_step spin at their barriers, so on a busy machine (another process on the cores) a task
+    waits for a descheduled partner and two tasks can run slower than one (docs/soil_mpm.md, "The step in one
+    launch"). The bits do not depend on T (every phase runs the same functions in the same order), so the choice
+    changes the speed only, and a run stays deterministic whatever it picks.
+
+    How: the cost of a step is its launch's wall time per active particle-substep. Every `every` steps the other
+    count is tried for `trial` steps; the count whose median cost over its latest `trial` steps is lower is kept
+    (the current one unless the other is lower by `margin`)."""
+
+    def __init__(self, t_max: int, every: int = 64, trial: int = 4, margin: float = 0.05):
+        if t_max < 1 or every < 1 or trial < 1 or not 0.0 <= margin < 1.0:
+            raise ValueError(f"TaskSchedule: t_max {t_max}, every {every}, trial {trial} >= 1 and margin {margin} "
+                             "in [0, 1) required")
+        self.t_max, self.every, self.trial, self.margin = int(t_max), int(every), int(trial), float(margin)
+        self.current = self.t_max   # the kept count
+        self.tasks = self.t_max     # the count of the next step
+        self._costs: dict[int, list[float]] = {1: [], self.t_max: []}
+        self._since = 0             # steps since the last trial ended
+        self._trial_left = 0
+
+    def record(self, wall_s: float, work: float) -> None:
+        """The last step's launch took `wall_s` for `work` active particle-substeps (> 0); sets `tasks`."""
+        if self.t_max == 1 or work <= 0:
+            return
+        c = self._costs[self.tasks]
+        c.append(wall_s / work)
+        del c[:-self.trial]
+        if self._trial_left > 0:
+            self._trial_left -= 1
+            if self._trial_left == 0:  # the trial is over: keep the cheaper count
+                other = self.tasks
+                if len(c) >= self.trial and _median(c) < (1.0 - self.margin) * _median(self._costs[self.current]):
+                    self.current = other
+                self.tasks = self.current
+                self._since = 0
+            return
+        self._since += 1
+        if self._since >= self.every and len(self._costs[self.current]) >= self.trial:
+            self.tasks = 1 if self.current == self.t_max else self.t_max
+            self._costs[self.tasks].clear()
+            self._trial_left = self.trial
+
+
+def _median(v: list[float]) -> float:
+    s = sorted(v)
+    n = len(s)
+    return s[n // 2] if n % 2 else 0.5 * (s[n // 2 - 1] + s[n // 2])

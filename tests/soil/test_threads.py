@@ -29,6 +29,15 @@ import os
 from soil_mpm import solver
 if "TEST_SERIAL_P2G_BELOW" in os.environ:  # where the P2G leaves the pool for the calling thread
     solver.SERIAL_P2G_BELOW = int(os.environ["TEST_SERIAL_P2G_BELOW"])
+USED = set()
+if os.environ.get("TEST_ALTERNATE_TASKS") == "1":  # k_step's task count flipped every step (soil_mpm/step.py)
+    class Alternate:
+        def __init__(self, t_max):
+            self.t_max, self.tasks = t_max, t_max
+        def record(self, wall_s, work):
+            USED.add(self.tasks)
+            self.tasks = 1 if self.tasks == self.t_max else self.t_max
+    solver.TaskSchedule = Alternate
 from test_zone import small_dig_state
 act, f, d = small_dig_state(steps=24)
 h = hashlib.sha256()
@@ -39,18 +48,18 @@ import os
 from soil_mpm import affinity
 cpus = sorted(tuple(sorted(os.sched_getaffinity(t))) for t in affinity.PINNED)
 print("THREADS", rt["threads"], "MAXACT", int(act.max()), "HASH", h.hexdigest(), "SERIAL", int(rt["serial_loops"]),
-      "PINNED", rt["pinned_workers"], "CPUS", repr(cpus).replace(" ", ""))
+      "PINNED", rt["pinned_workers"], "CPUS", repr(cpus).replace(" ", ""), "TASKS", ",".join(map(str, sorted(USED))) or "-")
 '''
 
 
 def _run(threads: int, serial: int, tmp_path, pin: int = 1, pinned: list | None = None,
-         p2g_serial_below: int | None = None, one_launch: int = 1) -> tuple[str, dict]:
+         p2g_serial_below: int | None = None, one_launch: int = 1, alternate: int = 0) -> tuple[str, dict]:
     env = dict(os.environ, LHD_TI_THREADS=str(threads), LHD_TI_SERIAL_LOOPS=str(serial), LHD_TI_PIN_THREADS=str(pin),
-               LHD_SOIL_ONE_LAUNCH=str(one_launch))
+               LHD_SOIL_ONE_LAUNCH=str(one_launch), TEST_ALTERNATE_TASKS=str(alternate))
     if p2g_serial_below is not None:
         env["TEST_SERIAL_P2G_BELOW"] = str(p2g_serial_below)
     env.setdefault("TI_OFFLINE_CACHE_FILE_PATH", str(ROOT / ".cache" / "taichi"))
-    out_npz = tmp_path / f"dig_t{threads}_s{serial}_p{pin}_b{p2g_serial_below}_o{one_launch}.npz"
+    out_npz = tmp_path / f"dig_t{threads}_s{serial}_p{pin}_b{p2g_serial_below}_o{one_launch}_a{alternate}.npz"
     out = subprocess.run([sys.executable, "-c", SCRIPT, str(ROOT), str(Path(__file__).parent), str(threads),
                           str(out_npz)], capture_output=True, text=True, env=env, timeout=600, cwd=str(ROOT))
     assert out.returncode == 0, out.stderr[-3000:]
@@ -60,6 +69,8 @@ def _run(threads: int, serial: int, tmp_path, pin: int = 1, pinned: list | None 
     assert int(parts[7]) == serial, line
     if pinned is not None:
         pinned.extend([int(parts[9]), ast.literal_eval(parts[11])])
+    if alternate:
+        assert parts[13] == "1,2", line  # both task counts ran
     return parts[5], dict(np.load(out_npz))
 
 
@@ -73,6 +84,12 @@ def test_the_p2g_on_the_calling_thread_or_on_the_pool_gives_the_same_dig(tmp_pat
     in the same order, so the same bits either way."""
     assert _run(2, 0, tmp_path, p2g_serial_below=0, one_launch=0)[0] == \
         _run(2, 0, tmp_path, p2g_serial_below=10 ** 9, one_launch=0)[0]
+
+
+def test_the_task_count_changed_every_step_keeps_the_bits(tmp_path):
+    """Two threads, k_step's task count flipped between 2 and 1 every step (the host's TaskSchedule may change it
+    at any step): the same dig to the bit as with two tasks throughout."""
+    assert _run(2, 0, tmp_path, alternate=1)[0] == _run(2, 0, tmp_path)[0]
 
 
 def test_one_launch_and_separate_launches_agree_to_rounding(tmp_path):
