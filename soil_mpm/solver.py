@@ -24,7 +24,6 @@ list, the static terrain, merging and activation), `transfers` (P2G, the grid pa
 
 import math
 import os
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,7 +39,7 @@ from .boundary import BoundaryMixin
 from .config import SoilConfig, load_soil_config
 from .constitutive import MODEL_DP, MODEL_MC
 from .transfers import TransferMixin
-from .step import StepMixin, TaskSchedule
+from .step import StepMixin
 from .zone import ACTIVE, ASLEEP, BLOCK, EMPTY, FAILED, MASS_SCALE, WANT_SLEEP, ZoneMixin
 
 PAD = 3  # grid cells beyond the domain on every side
@@ -172,16 +171,14 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin, StepMixin):
             raise ValueError(f"sleep.zone_margin = {self.zone_margin} m is smaller than one grid cell ({dx} m): "
                              "the zone must hold the tool's contact shell and the soil around it")
         self.K = int(c.resolution.p2g_partitions)
-        #: k_step's tasks (step.py): at most one a pool thread and one a P2G partition; 1 where the loops are
-        #: serialised. LHD_SOIL_STEP_TASKS: "auto" (the default: measured, between 1 and that, step.TaskSchedule)
-        #: or a count (capped by the same limits)
+        #: k_step's tasks (step.py): one a pool thread, at most one a P2G partition; 1 where the loops are serialised.
+        #: LHD_SOIL_STEP_TASKS=N caps it (the bits do not depend on it: 1 on a machine whose cores are busy)
         self.step_tasks = 1 if self.serial else max(1, min(int(rt["threads"]), self.K))
-        st = os.environ.get("LHD_SOIL_STEP_TASKS", "auto")
-        if st != "auto" and not (st.isdigit() and int(st) >= 1):
-            raise ValueError(f"LHD_SOIL_STEP_TASKS must be 'auto' or a count >= 1, got {st!r}")
-        if st != "auto":
+        st = os.environ.get("LHD_SOIL_STEP_TASKS")
+        if st is not None:
+            if not (st.isdigit() and int(st) >= 1):
+                raise ValueError(f"LHD_SOIL_STEP_TASKS must be a count >= 1, got {st!r}")
             self.step_tasks = min(self.step_tasks, int(st))
-        self._task_schedule = TaskSchedule(self.step_tasks) if st == "auto" and self.step_tasks > 1 else None
         self.j_loose = float(c.material.loose_volume_ratio)
         self.loose_soft = bool(c.material.loose_softening)
         E, P, G3 = self.E, self.P, (self.E, self.NX, self.NY, self.NZ)
@@ -784,13 +781,7 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin, StepMixin):
         # stamps (of the visited grid columns) only grow, but for reset() which clears them
         d["_substep_count"], d["_stamp"] = count + n, stamp + n
         if d["one_launch"]:
-            sched = d["_task_schedule"]
-            if sched is None:
-                d["_fk_step"](n, dt, damping, count, stamp, d["check_every"], zone_on, d["step_tasks"])
-            else:  # the task count by measured cost (the same bits whatever it is)
-                t0 = time.perf_counter()
-                d["_fk_step"](n, dt, damping, count, stamp, d["check_every"], zone_on, sched.tasks)
-                sched.record(time.perf_counter() - t0, n * float(d["_rb"][:, RB_NACT].sum()))
+            d["_fk_step"](n, dt, damping, count, stamp, d["check_every"], zone_on, d["step_tasks"])
         else:
             self._substeps_launched(n, dt, damping, count, stamp, zone_on)
         rb = d["_rb"]

@@ -113,3 +113,11 @@ def test_a_bad_one_launch_setting_is_named(monkeypatch):
     monkeypatch.setenv("LHD_SOIL_ONE_LAUNCH", "yes")
     with pytest.raises(ValueError, match="LHD_SOIL_ONE_LAUNCH"):
         MPMSolver(1, 100)
+
+
+def test_a_bad_step_task_count_is_named(monkeypatch):
+    import pytest
+    from soil_mpm.solver import MPMSolver
+    monkeypatch.setenv("LHD_SOIL_STEP_TASKS", "0")
+    with pytest.raises(ValueError, match="LHD_SOIL_STEP_TASKS"):
+        MPMSolver(1, 100)

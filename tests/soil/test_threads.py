@@ -30,14 +30,16 @@ from soil_mpm import solver
 if "TEST_SERIAL_P2G_BELOW" in os.environ:  # where the P2G leaves the pool for the calling thread
     solver.SERIAL_P2G_BELOW = int(os.environ["TEST_SERIAL_P2G_BELOW"])
 USED = set()
-if os.environ.get("TEST_ALTERNATE_TASKS") == "1":  # k_step's task count flipped every step (soil_mpm/step.py)
-    class Alternate:
-        def __init__(self, t_max):
-            self.t_max, self.tasks = t_max, t_max
-        def record(self, wall_s, work):
-            USED.add(self.tasks)
-            self.tasks = 1 if self.tasks == self.t_max else self.t_max
-    solver.TaskSchedule = Alternate
+if os.environ.get("TEST_ALTERNATE_TASKS") == "1":  # k_step's task count flipped between 2 and 1 every step
+    _step = solver.MPMSolver.step
+    def _flipping_step(self, *a, **kw):
+        t = self.__dict__["step_tasks"]
+        USED.add(t)
+        try:
+            return _step(self, *a, **kw)
+        finally:
+            self.__dict__["step_tasks"] = 3 - t
+    solver.MPMSolver.step = _flipping_step
 from test_zone import small_dig_state
 act, f, d = small_dig_state(steps=24)
 h = hashlib.sha256()
@@ -87,8 +89,8 @@ def test_the_p2g_on_the_calling_thread_or_on_the_pool_gives_the_same_dig(tmp_pat
 
 
 def test_the_task_count_changed_every_step_keeps_the_bits(tmp_path):
-    """Two threads, k_step's task count flipped between 2 and 1 every step (the host's TaskSchedule may change it
-    at any step): the same dig to the bit as with two tasks throughout."""
+    """Two threads, k_step's task count flipped between 2 and 1 every step (LHD_SOIL_STEP_TASKS may set either): the
+    same dig to the bit as with two tasks throughout."""
     assert _run(2, 0, tmp_path, alternate=1)[0] == _run(2, 0, tmp_path)[0]
 
 
