@@ -119,9 +119,9 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin, StepMixin):
         rt = runtime.init()
         #: loops serialised on the calling thread (one-thread CPU runs: runtime._serial_loops); a compile-time constant
         self.serial = bool(rt["serial_loops"])
-        #: on a thread pool, the P2G of fewer active particles (the most of any env) runs on the calling thread
-        #: instead: waking the pool costs more than half of its work (docs/soil_mpm.md, "Speed design"); the same
-        #: partitions in the same order either way, so the same bits (tests/soil/test_threads.py)
+        #: the launch-a-phase path on a thread pool: the P2G of fewer active particles (the most of any env) runs on
+        #: the calling thread instead: waking the pool costs more than half of its work (docs/soil_mpm.md, "Speed
+        #: design"); the same partitions in the same order either way, so the same bits (tests/soil/test_threads.py)
         self.serial_p2g_below = SERIAL_P2G_BELOW
         #: the whole step in one launch (k_step, step.py) on the CPU; LHD_SOIL_ONE_LAUNCH=0: a launch a phase
         ol = os.environ.get("LHD_SOIL_ONE_LAUNCH", "1")
