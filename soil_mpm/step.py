@@ -14,9 +14,10 @@ order whatever T is, so the bits do not depend on the thread count (tests/soil/t
 
 *Requirements, named:* the T tasks must run at the same time, which holds when T <= the pool's threads (a task that
 finds its partner not started spins until the pool wakes it; pinned workers, soil_mpm/affinity.py, make that
-prompt). A spin barrier wastes its core while it waits, so two solver processes on one core would crawl: the
-one-thread processes (training workers, the process vector env, the test suite) serialise the loop (T = 1, no
-waiting). Taichi's atomics are sequentially consistent read-modify-writes, which order every other memory access of
+prompt). A spin barrier wastes its core while it waits, so on cores that other processes keep busy two tasks run
+slower than one (measured: 2.6-3.1x against 8.8-9.5x beside two busy loops, docs/soil_mpm.md): there set
+LHD_SOIL_STEP_TASKS=1 (the same bits). The one-thread processes (training workers, the process vector env, the test
+suite) serialise the loop (T = 1, no waiting). Taichi's atomics are sequentially consistent read-modify-writes, which order every other memory access of
 the task around them (no load is cached across a barrier).
 """
 import taichi as ti
