@@ -245,6 +245,10 @@ class CoupledWorld:
         while t < pc.rest_time - 1e-9:
             self.soil.step(0.1)
             t += 0.1
+        # a settled pile is at rest: all of it terrain, as soil_mpm.piles.settle leaves its piles. Particles still
+        # creeping after the rest phase (136 of env_test's with sleep.v_wake 0.2) would otherwise keep moving through
+        # every loading's approach, and a reset(seed) after a step would not see the same pile (Gymnasium's check_env)
+        self.soil.sleep_all(i)
         state = self.save_pile(i)
         CACHE_DIR.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")  # per process (parallel workers)
@@ -261,6 +265,8 @@ class CoupledWorld:
                                penetration_force_scaling=1.0)
         self.soil.set_particles(i, self._clamp_inside(st["x"]), st["v"], st["stress"], st["J"], st["C"], st["state"])
         self.soil.set_material(i, density=float(density), penetration_force_scaling=float(penetration_scaling))
+        if np.all(np.asarray(st["state"]) == 2):  # a pile saved at rest (all of it terrain): nothing to wake
+            self.soil.skip_balance_check(i)
         self.soil.reset_errors(i)
         self.soil_error[i] = None
         self._reset_soil_history(i)

@@ -1059,6 +1059,13 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin, StepMixin):
             self.k_set_state(e, ASLEEP, ACTIVE)
             self.k_terrain_rebuild(e)
 
+    def skip_balance_check(self, env: int) -> None:
+        """The terrain of env is known to be at rest (a settled pile just loaded, all of it terrain): drop the
+        balance check of every column that the load scheduled. (Left to it, the check woke the few surface
+        particles whose static nodes are not exactly in balance, 14-136 of env_test's pile, which slumped by
+        millimetres for two control steps: the pile then changed under a loader 8 m away.)"""
+        self.full_check[self._check_env(env)] = 0
+
     def sleep_all(self, env: int | None = None) -> None:
         """Merge every active particle of env (or all) into the terrain (velocities zeroed): for
         a pile known to be settled (after piles.settle). No-op with the zone off."""
