@@ -87,20 +87,18 @@ class TransferMixin:
         fs = ti.Vector([0.0, 0.0, 0.0], ti.f64)
         ts = ti.Vector([0.0, 0.0, 0.0], ti.f64)
         vm = self.vmax_step[e]
+        i0, i1, j0, j1 = self.NX, -1, self.NY, -1  # the columns' bounding box (check substeps: zone.py's activation)
         for i, j in ti.ndrange(self.NX, self.NY):
             if self.chit[e, i, j] >= 2 * stamp:
                 fs += self.col_f[e, i, j].cast(ti.f64)
                 ts += self.col_t[e, i, j].cast(ti.f64)
                 vm = ti.max(vm, self.col_v[e, i, j])
+                i0 = ti.min(i0, i)
+                i1 = ti.max(i1, i)
+                j0 = ti.min(j0, j)
+                j1 = ti.max(j1, j)
         self.vmax_step[e] = vm
-        if check:  # the columns' bounding box, for the activation test after it (zone.py)
-            i0, i1, j0, j1 = self.NX, -1, self.NY, -1
-            for i, j in ti.ndrange(self.NX, self.NY):
-                if self.chit[e, i, j] >= 2 * stamp:
-                    i0 = ti.min(i0, i)
-                    i1 = ti.max(i1, i)
-                    j0 = ti.min(j0, j)
-                    j1 = ti.max(j1, j)
+        if check:
             self.cbox[e, 0] = i0
             self.cbox[e, 1] = i1
             self.cbox[e, 2] = j0
