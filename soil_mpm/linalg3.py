@@ -109,10 +109,58 @@ def eigvecs(A, ev):
     return Q
 
 
+#: acos(x) = sqrt(1 - x) P(x) on [0, 1], P of degree 7 (Abramowitz & Stegun 4.4.46, |error| <= 2e-8)
+_ACOS = (1.5707963050, -0.2145988016, 0.0889789874, -0.0501743046, 0.0308918810, -0.0170881256, 0.0066700901,
+         -0.0012624911)
+
+
+@ti.func
+def acos_poly(x):
+    """acos(x) for x in [-1, 1] to f32 round-off, inline (ti.acos on the CPU is a libm call)."""
+    a = ti.abs(x)
+    p = _ACOS[7]
+    for i in ti.static(range(6, -1, -1)):
+        p = p * a + _ACOS[i]
+    r = ti.sqrt(1.0 - a) * p
+    if x < 0:
+        r = 3.1415926535897932 - r
+    return r
+
+
+@ti.func
+def cos_sin_third(t):
+    """cos and sin of t in [0, pi/3] by their Taylor polynomials to t^10 and t^11 (remainders below 4e-9)."""
+    t2 = t * t
+    c = 1.0 + t2 * (-1.0 / 2.0 + t2 * (1.0 / 24.0 + t2 * (-1.0 / 720.0 + t2 * (1.0 / 40320.0 + t2 * (-1.0 / 3628800.0)))))
+    s = t * (1.0 + t2 * (-1.0 / 6.0 + t2 * (1.0 / 120.0 + t2 * (-1.0 / 5040.0 + t2 * (1.0 / 362880.0
+                                                                                     + t2 * (-1.0 / 39916800.0))))))
+    return c, s
+
+
 @ti.func
 def eigvals(A):
-    """Eigenvalues of a symmetric 3x3 matrix, descending (trigonometric closed form; used
-    for the yield test only; accurate to f32 round-off of the stress)."""
+    """Eigenvalues of a symmetric 3x3 matrix, descending (trigonometric closed form; accurate to f32 round-off of
+    the stress). The trigonometry is inline polynomials: libm's acosf and cosf, called three times a plastic
+    particle, took 8 % of a loading's worker time (perf, 25 Dec); cos(phi + 2 pi / 3) = -cos(phi) / 2 -
+    sin(phi) sqrt(3) / 2."""
+    q = A.trace() / 3.0
+    p1 = A[0, 1] * A[0, 1] + A[0, 2] * A[0, 2] + A[1, 2] * A[1, 2]
+    p2 = (A[0, 0] - q) ** 2 + (A[1, 1] - q) ** 2 + (A[2, 2] - q) ** 2 + 2.0 * p1
+    out = ti.Vector([q, q, q])
+    if p2 > 1e-20 * (q * q) + 1e-30:
+        pp = ti.sqrt(p2 / 6.0)
+        B = (A - q * ti.Matrix.identity(ti.f32, 3)) / pp
+        r = ti.min(1.0, ti.max(-1.0, 0.5 * B.determinant()))
+        c, s = cos_sin_third(acos_poly(r) / 3.0)
+        e1 = q + 2.0 * pp * c
+        e3 = q - pp * (c + 1.7320508075688772 * s)
+        out = ti.Vector([e1, 3.0 * q - e1 - e3, e3])
+    return out
+
+
+@ti.func
+def eigvals_libm(A):
+    """eigvals with libm's acos and cos (before 25 Dec; kept for the accuracy test)."""
     q = A.trace() / 3.0
     p1 = A[0, 1] * A[0, 1] + A[0, 2] * A[0, 2] + A[1, 2] * A[1, 2]
     p2 = (A[0, 0] - q) ** 2 + (A[1, 1] - q) ** 2 + (A[2, 2] - q) ** 2 + 2.0 * p1

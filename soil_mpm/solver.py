@@ -37,7 +37,7 @@ from . import runtime
 from .launch import fast
 from .boundary import BoundaryMixin
 from .config import SoilConfig, load_soil_config
-from .constitutive import MODEL_DP, MODEL_MC
+from .constitutive import MODEL_DP, MODEL_MC, N_MC, material_constants
 from .transfers import TransferMixin
 from .step import StepMixin
 from .zone import ACTIVE, ASLEEP, BLOCK, EMPTY, FAILED, MASS_SCALE, WANT_SLEEP, ZoneMixin
@@ -226,6 +226,7 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin, StepMixin):
         self.sinpsi = ti.field(ti.f32, shape=E)
         self.coh = ti.field(ti.f32, shape=E)
         self.tcut = ti.field(ti.f32, shape=E)   # < 0: at apex
+        self.mcc = ti.Vector.field(N_MC, ti.f32, shape=E)  # the return maps' constants (constitutive.material_constants)
         self.pen_scale = ti.field(ti.f32, shape=E)
         # --- tool
         self.n_parts = ti.field(ti.i32, shape=())
@@ -344,6 +345,8 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin, StepMixin):
         self.sinpsi[env] = math.sin(math.radians(mat.dilatancy_angle_deg))
         self.coh[env] = mat.cohesion
         self.tcut[env] = mat.tension_cutoff
+        self.mcc[env] = material_constants(mat.lame_lambda, mat.shear_modulus, float(self.sinphi[env]),
+                                           float(self.sinpsi[env]))
         self.pen_scale[env] = s
         self._cp[env] = math.sqrt((mat.lame_lambda + 2 * mat.shear_modulus) / mat.density)
         self._mat = getattr(self, "_mat", {})
@@ -511,7 +514,7 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin, StepMixin):
     #: hold nothing between substeps; the max-counts nmax_* are recomputed on restore)
     ENV_FIELDS = ("x", "v", "C", "sig", "J", "state", "calm", "n_part", "alist", "n_act", "changed", "full_check",
                   "blo", "bhi", "zlo", "zhi", "gv", "gwake", "chit", "cbox", "col_f", "col_t", "col_v", "sm", "sf",
-                  "rho", "lam", "mu", "model", "sinphi", "sinpsi", "coh", "tcut", "pen_scale", "tool_on", "tpos", "tR",
+                  "rho", "lam", "mu", "model", "sinphi", "sinpsi", "mcc", "coh", "tcut", "pen_scale", "tool_on", "tpos", "tR",
                   "tvel", "tomg", "pw_c", "pw_R", "t_lo", "t_hi", "t_llo", "t_lhi", "edge_w", "imp_f", "imp_t",
                   "vmax_step", "err_nan", "err_esc", "err_first")
 

@@ -305,7 +305,7 @@ class TransferMixin:
             # a dilated particle's moduli / J: its wave speed stays the settled pile's (config: loose_softening)
             soft = 1.0 / ti.max(Jp, 1.0)
         sg = update_stress(self.sig[e, p], nC, dt, soft * self.lam[e], soft * self.mu[e], self.model[e],
-                           self.sinphi[e], self.sinpsi[e], coh, self.tcut[e])
+                           self.mcc[e], coh, self.tcut[e])
         Jn = Jp * (ti.Matrix.identity(ti.f32, 3) + dt * nC).determinant()
         if Jn > self.j_loose:
             # loose: dilated past material.loose_volume_ratio the rock has no contact network

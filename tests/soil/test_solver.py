@@ -287,7 +287,7 @@ def test_mohr_coulomb_return_mapping_lands_on_the_yield_surface(solver):
     (f = 0), ordered, no higher than the apex; with psi = 0 the mean stress changes only
     through the elastic coupling (plastic volume change zero); elastic states are untouched."""
     import taichi as ti
-    from soil_mpm.constitutive import mc_return
+    from soil_mpm.constitutive import material_constants, mc_return
     from soil_mpm.linalg3 import eigvals
     N = 4000
     rng = np.random.default_rng(7)
@@ -298,13 +298,15 @@ def test_mohr_coulomb_return_mapping_lands_on_the_yield_surface(solver):
     ev_f = ti.Vector.field(3, ti.f32, shape=N)
     A.from_numpy(M.astype(np.float32))
     lam, G, phi, c = 1.7e6, 1.15e6, math.radians(50.0), 6e3
+    mc = ti.Vector.field(len(material_constants(lam, G, math.sin(phi), 0.0)), ti.f32, shape=())
+    mc[None] = material_constants(lam, G, math.sin(phi), 0.0)
 
     @ti.kernel
     def run():
         for i in range(N):
             ev = eigvals(A[i])
             ev_f[i] = ev
-            out[i] = mc_return(ev, lam, G, ti.sin(phi), 0.0, c)
+            out[i] = mc_return(ev, mc[None], c)
 
     run()
     ev = ev_f.to_numpy().astype(float)
@@ -388,11 +390,14 @@ def test_stress_update_returns_onto_the_surface_coaxially(solver):
     out = ti.Matrix.field(3, 3, ti.f32, shape=N)
     A.from_numpy(M.astype(np.float32))
     lam, G, phi, c = 1.7e6, 1.15e6, math.radians(50.0), 6e3
+    from soil_mpm.constitutive import material_constants
+    mc = ti.Vector.field(len(material_constants(lam, G, math.sin(phi), 0.0)), ti.f32, shape=())
+    mc[None] = material_constants(lam, G, math.sin(phi), 0.0)
 
     @ti.kernel
     def run():
         for i in range(N):
-            out[i] = update_stress(A[i], ti.Matrix.zero(ti.f32, 3, 3), 0.0, lam, G, MODEL_MC, ti.sin(phi), 0.0, c, -1.0)
+            out[i] = update_stress(A[i], ti.Matrix.zero(ti.f32, 3, 3), 0.0, lam, G, MODEL_MC, mc[None], c, -1.0)
 
     run()
     o = out.to_numpy().astype(np.float64)

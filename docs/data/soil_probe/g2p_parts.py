@@ -54,7 +54,7 @@ def k_stress_real(dt: ti.f32):
     ti.loop_config(serialize=True)
     for k in range(s.n_act[0]):
         p = s.alist[0, k]
-        sgs[p] = update_stress(s.sig[0, p], Cs[p], dt, s.lam[0], s.mu[0], s.model[0], s.sinphi[0], s.sinpsi[0],
+        sgs[p] = update_stress(s.sig[0, p], Cs[p], dt, s.lam[0], s.mu[0], s.model[0], s.mcc[0],
                                s.coh[0], s.tcut[0])
 
 dt = 0.003745
