@@ -66,8 +66,9 @@ class BoundaryMixin:
         return out
 
     @ti.func
-    def _tool_sd(self, e, xn):
-        """Signed distance of xn to env e's tool (min over parts) and the outward normal."""
+    def _tool_sd(self, e, xn, reach):
+        """Signed distance of xn to env e's tool (min over parts) and the outward normal, where it is below
+        `reach` (else a value above it: parts farther than reach are skipped)."""
         best = 1e9
         nrm = ti.Vector([0.0, 0.0, 1.0])
         for k in range(self.n_parts[None]):
@@ -75,8 +76,13 @@ class BoundaryMixin:
             q = R.transpose() @ (xn - self.pw_c[e, k])
             h = self.part_h[k]
             d = ti.abs(q) - h
-            dout = ti.max(d, 0.0)
             dmax = ti.max(d[0], ti.max(d[1], d[2]))
+            if dmax > reach:
+                # farther than `reach` along one of the box's axes, so farther from the box and from the bevelled
+                # part inside it: it can be neither within reach nor the nearest part within reach (the caller
+                # only uses a distance below it: the same result as the full test, without its root)
+                continue
+            dout = ti.max(d, 0.0)
             sd = dout.norm() + ti.min(dmax, 0.0)
             cp = self.part_clip[k]
             cn = ti.Vector([cp[0], cp[1], cp[2]])
@@ -108,7 +114,7 @@ class BoundaryMixin:
         the tool, its moment about the tool frame origin)."""
         f = ti.Vector([0.0, 0.0, 0.0])
         tq = ti.Vector([0.0, 0.0, 0.0])
-        sd, n = self._tool_sd(e, xn)
+        sd, n = self._tool_sd(e, xn, self.tool_margin)
         if sd < self.tool_margin:
             r = xn - self.tpos[e]
             vt = self.tvel[e] + self.tomg[e].cross(r)
