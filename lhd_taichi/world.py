@@ -141,6 +141,7 @@ class CoupledWorld:
         self._t = np.zeros(self.n_envs)
         self._m: list[Measurements | None] = [None] * self.n_envs
         self._soil_force = np.zeros((self.n_envs, 3))
+        self._fast_steps = np.zeros(self.n_envs, dtype=int)  # consecutive soil steps above MAX_SOIL_SPEED
         self._x_cache = None
         self._hm_cache: dict[int, Any] = {}
         self._mask_cache: dict[int, Any] = {}
@@ -431,21 +432,34 @@ class CoupledWorld:
         for j in np.flatnonzero(~fits):
             self.soil.disable_tool(int(j))
 
-    #: m/s; a soil grid speed above this is a blow-up, not muck (its CFL substep count would stall the step)
+    #: m/s; a soil grid faster than this for FAST_STEPS soil steps in a row has blown up, not muck (its CFL substep
+    #: count would stall the step), and faster than BLOWUP_SPEED at once. One fast step is not a blow-up: a lone
+    #: particle left stressed where the bucket pressed it before a reset teleported the bucket away flings a node
+    #: that only it touches (a mass below 1e-4 of a particle's) to 37 m/s, and the next steps give 18, 8, 6 m/s
+    #: while every particle stays below 2 m/s (ninth sitting: the soak's one "blow-up" in 200 loadings;
+    #: docs/soil_mpm.md, "Blow-ups")
     MAX_SOIL_SPEED = 30.0
+    FAST_STEPS = 3
+    BLOWUP_SPEED = 300.0
 
     def _guard_soil_speed(self, has_soil: np.ndarray) -> None:
-        """Before a soil step: an env whose fastest grid node moved faster than MAX_SOIL_SPEED
-        in the last step has blown up; its soil is emptied (so that the CFL substep count of the
-        shared solver does not explode for every env) and its loading ends as a soil failure."""
+        """Before a soil step: an env whose fastest grid node moved faster than MAX_SOIL_SPEED in each of the last
+        FAST_STEPS steps, or faster than BLOWUP_SPEED in the last, has blown up; its soil is emptied (so that the CFL
+        substep count of the shared solver does not explode for every env) and its loading ends as a soil failure."""
         vmax = self.soil.max_grid_speed()
-        if vmax.max() <= self.MAX_SOIL_SPEED:  # the common case, in one numpy call
+        fast = vmax > self.MAX_SOIL_SPEED
+        if not fast.any():  # the common case, in one numpy call
+            self._fast_steps[:] = 0
             return
-        for j in np.flatnonzero((vmax > self.MAX_SOIL_SPEED) & has_soil):
-            self.soil_error[j] = (f"soil blow-up: grid speed {vmax[j]:.0f} m/s > {self.MAX_SOIL_SPEED:.0f} m/s "
-                                  f"in env {j} at soil time {self.soil.time:.3f} s; its pile was discarded")
+        self._fast_steps = np.where(fast, self._fast_steps + 1, 0)
+        blown = ((self._fast_steps >= self.FAST_STEPS) | (vmax > self.BLOWUP_SPEED)) & has_soil
+        for j in np.flatnonzero(blown):
+            self.soil_error[j] = (f"soil blow-up: grid speed {vmax[j]:.0f} m/s (> {self.MAX_SOIL_SPEED:.0f} m/s for "
+                                  f"{self._fast_steps[j]} soil steps) in env {j} at soil time {self.soil.time:.3f} s; "
+                                  "its pile was discarded")
             self.soil.set_particles(int(j), np.zeros((0, 3)))
             self.soil.reset_history(int(j))
+            self._fast_steps[j] = 0
             has_soil[j] = False
 
     def _failed_envs(self, err) -> list[int]:

@@ -281,6 +281,38 @@ def test_soil_blow_up_ends_loading_and_rebuilds_pile(env, world, monkeypatch):
     assert world.soil.particle_count(0) > 0 and info["loading_index"] == 0
 
 
+def test_one_fast_soil_step_is_not_a_blow_up(env, world, monkeypatch):
+    """A single soil step above the guard's speed that decays (a light node flung by a lone stressed particle after a
+    reset: 37, 18, 8 m/s seen, every particle below 2 m/s) keeps the loading and the pile; two fast steps in a row
+    do too, three end it, and one step above BLOWUP_SPEED ends it at once."""
+    env.reset_pile(pile_shape="convex", seed=6)
+    env.reset(seed=6, options={"target_y": 0.0})
+    env.step(np.zeros(4))
+    real = world.soil.max_grid_speed
+    n0 = world.soil.particle_count(0)
+
+    def speeds(seq):
+        it = iter(seq)
+
+        def f():
+            v = real()
+            v[0] = next(it, v[0])
+            return v
+        return f
+    monkeypatch.setattr(world.soil, "max_grid_speed", speeds([37.0, 17.5, 8.3, 40.0, 45.0, 5.0]))
+    _, _, te, tr, info = env.step(np.zeros(4))  # 8 soil steps: 37, 17.5, 8.3, 40, 45, then the real speeds
+    assert "soil_error" not in info and world.soil.particle_count(0) == n0
+    monkeypatch.setattr(world.soil, "max_grid_speed", speeds([40.0, 45.0, 50.0]))
+    _, _, te, tr, info = env.step(np.zeros(4))
+    assert tr and "blow-up" in info["soil_error"] and "for 3 soil steps" in info["soil_error"]
+    assert world.soil.particle_count(0) == 0
+    monkeypatch.setattr(world.soil, "max_grid_speed", real)
+    env.reset(options={"target_y": 0.0})
+    monkeypatch.setattr(world.soil, "max_grid_speed", speeds([world.BLOWUP_SPEED + 1.0]))
+    _, _, te, tr, info = env.step(np.zeros(4))
+    assert tr and "blow-up" in info["soil_error"] and "for 1 soil steps" in info["soil_error"]
+
+
 def test_a_bucket_outside_the_soil_grid_ends_the_loading_not_the_run(env, world):
     """A policy that drives far back from the pile (10 m, seen in an evaluation) takes its bucket out of the soil
     grid: the loading ends as a failure that says so, the pile is kept, the next loading starts as usual (until
