@@ -141,7 +141,7 @@ def cos_sin_third(t):
 def eigvals(A):
     """Eigenvalues of a symmetric 3x3 matrix, descending (trigonometric closed form; accurate to f32 round-off of
     the stress). The trigonometry is inline polynomials: libm's acosf and cosf, called three times a plastic
-    particle, took 8 % of a loading's worker time (perf, 25 Dec); cos(phi + 2 pi / 3) = -cos(phi) / 2 -
+    particle, took 8 % of a loading's worker time (perf, 24 Dec, ninth sitting); cos(phi + 2 pi / 3) = -cos(phi) / 2 -
     sin(phi) sqrt(3) / 2."""
     q = A.trace() / 3.0
     p1 = A[0, 1] * A[0, 1] + A[0, 2] * A[0, 2] + A[1, 2] * A[1, 2]
@@ -160,7 +160,7 @@ def eigvals(A):
 
 @ti.func
 def eigvals_libm(A):
-    """eigvals with libm's acos and cos (before 25 Dec; kept for the accuracy test)."""
+    """eigvals with libm's acos and cos (before 24 Dec, ninth sitting; kept for comparison)."""
     q = A.trace() / 3.0
     p1 = A[0, 1] * A[0, 1] + A[0, 2] * A[0, 2] + A[1, 2] * A[1, 2]
     p2 = (A[0, 0] - q) ** 2 + (A[1, 1] - q) ** 2 + (A[2, 2] - q) ** 2 + 2.0 * p1

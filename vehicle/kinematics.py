@@ -80,19 +80,27 @@ class ZBarKinematics:
         k = self.rf / self.rd
         return (C[0] - (D[0] - C[0]) * k, C[1] - (D[1] - C[1]) * k)
 
-    def length(self, q, th):
+    def _crank(self, th):
         F = self.crank_F(th)
         if F is None:
             raise ValueError(f"Z-bar cannot close at bucket angle {math.degrees(th):.1f} deg")
+        return F
+
+    def _length_at(self, q, F):
         fx, fz = _rot(q, F)
         return math.hypot(fx - self.A[0], fz - self.A[1])
 
+    def length(self, q, th):
+        return self._length_at(q, self._crank(th))
+
     def partials(self, q, th, h=1e-5):
         """(L, dL/dq, dL/dth) by central differences (the closed-form Jacobian of the four-bar
-        is longer than it is worth; 6 evaluations cost a few microseconds)."""
-        L = self.length(q, th)
-        dq = (self.length(q + h, th) - self.length(q - h, th)) / (2 * h)
-        dth = (self.length(q, th + h) - self.length(q, th - h)) / (2 * h)
+        is longer than it is worth); the crank pin at th serves the three lengths at th (the same
+        values as five separate `length` calls: this runs every physics step)."""
+        F = self._crank(th)
+        L = self._length_at(q, F)
+        dq = (self._length_at(q + h, F) - self._length_at(q - h, F)) / (2 * h)
+        dth = (self._length_at(q, self._crank(th + h)) - self._length_at(q, self._crank(th - h))) / (2 * h)
         return L, dq, dth
 
 

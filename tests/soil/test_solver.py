@@ -328,6 +328,47 @@ def test_mohr_coulomb_return_mapping_lands_on_the_yield_surface(solver):
     assert np.allclose(o[plane].sum(axis=1), ev[plane].sum(axis=1), rtol=1e-4, atol=5.0)
 
 
+def test_principal_stresses_without_libm_are_as_accurate_as_with_it(solver):
+    """`linalg3.eigvals` (inline acos / cos / sin polynomials) against float64 LAPACK, beside the libm version it
+    replaced: random symmetric stresses, a third with two principal stresses 1e-7..1e-1 apart (where the cubic's
+    f32 rounding dominates), and the inline acos itself on [-1, 1]."""
+    import taichi as ti
+    from soil_mpm.linalg3 import acos_poly, eigvals, eigvals_libm
+    rng = np.random.default_rng(3)
+    N = 30000
+    R = np.linalg.qr(rng.normal(size=(N, 3, 3)))[0]
+    ev = rng.uniform(-1e5, 1e4, size=(N, 3))
+    k = np.arange(N) % 3
+    g = 10.0 ** rng.uniform(-7, -1, N)
+    ev[k == 1, 1] = ev[k == 1, 0] * (1 + g[k == 1])
+    ev[k == 2, 2] = ev[k == 2, 1] * (1 + g[k == 2])
+    M = np.einsum("nij,nj,nkj->nik", R, ev, R).astype(np.float32)
+    A = ti.Matrix.field(3, 3, ti.f32, shape=N)
+    o_new, o_old = ti.Vector.field(3, ti.f32, shape=N), ti.Vector.field(3, ti.f32, shape=N)
+    xs, ya = ti.field(ti.f32, shape=N), ti.field(ti.f32, shape=N)
+    A.from_numpy(M)
+    x = np.linspace(-1.0, 1.0, N).astype(np.float32)
+    xs.from_numpy(x)
+
+    @ti.kernel
+    def run():
+        for i in range(N):
+            o_new[i] = eigvals(A[i])
+            o_old[i] = eigvals_libm(A[i])
+            ya[i] = acos_poly(xs[i])
+
+    run()
+    ref = np.sort(np.linalg.eigvalsh(M.astype(np.float64)), axis=1)[:, ::-1]
+    scale = np.abs(ref).max(axis=1, keepdims=True)
+    err_new = np.abs(o_new.to_numpy() - ref) / scale
+    err_old = np.abs(o_old.to_numpy() - ref) / scale
+    print(f"max relative error: inline {err_new.max():.3g}, libm {err_old.max():.3g}; mean {err_new.mean():.3g} / "
+          f"{err_old.mean():.3g}")
+    assert err_new.max() < 1e-3 and err_new.mean() < 1.1 * err_old.mean() + 1e-9
+    assert np.all(np.diff(o_new.to_numpy(), axis=1) <= 1e-6 * scale)  # descending
+    assert np.abs(ya.to_numpy() - np.arccos(x.astype(np.float64))).max() < 1e-6
+
+
 def test_drucker_prager_option_runs(fresh, block):
     s = fresh
     x = block(s, (2.6, -0.8, 0.0), (3.6, 0.8, 1.2))
