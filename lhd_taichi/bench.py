@@ -110,6 +110,11 @@ def _run_process_env(venv, warmup: int, steps: int, seed: int) -> tuple[float, i
     return wall, steps * venv.num_envs, tot, pol, times
 
 
+def _median_run(runs: list) -> tuple:
+    """The (wall, record) of the median wall time of `runs` (the lower median for an even count)."""
+    return sorted(runs, key=lambda r: r[0])[(len(runs) - 1) // 2]
+
+
 def _phases(prof, steps: int, wall: float) -> dict:
     """ms per control step of the timed loop, by phase (see lhd_taichi.profiling)."""
     return prof.ms_per_step(prof.snapshot(), steps, wall)
@@ -126,8 +131,13 @@ def main_env(argv: list[str]) -> int:
     p.add_argument("--steps", type=int, default=96, help="timed control steps (default 96 = 6 s, the dig)")
     p.add_argument("--warmup", type=int, default=64, help="untimed steps first (the approach to the pile)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--repeat", type=int, default=1,
+                   help="time each mode's dig N times from the same start (the same work): its figures are then the "
+                        "median run's and `*_runs` lists every run (default 1)")
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="EnvConfig overrides (dotted keys)")
     a = p.parse_args(argv)
+    if a.repeat < 1:
+        p.error(f"--repeat must be >= 1, got {a.repeat}")
     from .config import load_env_config
     from .envs import MuckingEnv
     from .vector import MuckingVectorEnv
@@ -139,12 +149,18 @@ def main_env(argv: list[str]) -> int:
     if "single" in modes:
         _log("building one environment (the first run settles and caches the piles) ...")
         env = MuckingEnv(cfg, seed=a.seed)
-        env.reset_pile(pile_shape="convex", seed=a.seed)
-        wall, n = _run_env(env, a.warmup, a.steps, False, a.seed, prof=env.world.prof)
+        runs = []
+        for _ in range(a.repeat):  # each from the same pile and seed: the same dig
+            env.reset_pile(pile_shape="convex", seed=a.seed)
+            wall, n = _run_env(env, a.warmup, a.steps, False, a.seed, prof=env.world.prof)
+            runs.append((wall, _phases(env.world.prof, a.steps, wall)))
+        wall, phases = _median_run(runs)
         out["single"] = {"steps_per_s": round(n / wall, 3), "realtime_factor": round(n * cfg.control_dt / wall, 3),
                          "particles": int(env.world.soil.particle_count(0)),
                          "substeps_per_control": env.world.last_substeps,
-                         "phases_ms": _phases(env.world.prof, a.steps, wall)}
+                         "phases_ms": phases}
+        if a.repeat > 1:
+            out["single"]["realtime_factor_runs"] = [round(n * cfg.control_dt / w, 3) for w, _ in runs]
         from soil_mpm import runtime
         rt = runtime.settings() or {}
         out["single"]["taichi_threads"] = rt.get("threads")
@@ -153,14 +169,20 @@ def main_env(argv: list[str]) -> int:
         env.close()
     if "batched" in modes and a.num_envs > 1:
         venv = MuckingVectorEnv(a.num_envs, cfg, seed=a.seed)
-        for e in venv.envs:
-            e.reset_pile(pile_shape="convex", seed=a.seed)
-        wall, n = _run_env(venv, a.warmup, a.steps, True, a.seed, prof=venv.world.prof)
+        runs = []
+        for _ in range(a.repeat):
+            for e in venv.envs:
+                e.reset_pile(pile_shape="convex", seed=a.seed)
+            wall, n = _run_env(venv, a.warmup, a.steps, True, a.seed, prof=venv.world.prof)
+            runs.append((wall, _phases(venv.world.prof, a.steps, wall)))
+        wall, phases = _median_run(runs)
         out["batched"] = {"num_envs": a.num_envs, "steps_per_s": round(n / wall, 3),
                           "realtime_factor_aggregate": round(n * cfg.control_dt / wall, 3),
                           "realtime_factor_per_env": round(n * cfg.control_dt / wall / a.num_envs, 3),
                           # per vector step (all num_envs envs advance together)
-                          "phases_ms": _phases(venv.world.prof, a.steps, wall)}
+                          "phases_ms": phases}
+        if a.repeat > 1:
+            out["batched"]["realtime_factor_aggregate_runs"] = [round(n * cfg.control_dt / w, 3) for w, _ in runs]
         _log("batched:", out["batched"])
         venv.close()
     if "process" in modes:
@@ -168,21 +190,27 @@ def main_env(argv: list[str]) -> int:
         npe = a.process_envs or (os.cpu_count() or 1)
         _log(f"starting {npe} worker processes ...")
         venv = ProcessVectorEnv(npe, cfg, seed=a.seed)
-        venv.call("reset_pile", pile_shape="convex", seed=a.seed)
-        wall, n, tot, pol, times = _run_process_env(venv, a.warmup, a.steps, a.seed)
-        # the workers' phases: ms per control step of one env (mean over the workers); "rest" here is
-        # the vector step's wall time not spent in the mean worker's phases (IPC, waiting for the
-        # slowest worker, the ALCs in this process)
-        ph = PhaseProfiler.ms_per_step(tot, n)
-        ph["policy"] = round(1e3 * pol / a.steps, 3)
-        step_ms = 1e3 * wall / a.steps
-        ph["rest"] = round(step_ms - sum(v for k, v in ph.items()), 3)
-        ph["total"] = round(step_ms, 3)
+        runs = []
+        for _ in range(a.repeat):
+            venv.call("reset_pile", pile_shape="convex", seed=a.seed)
+            wall, n, tot, pol, times = _run_process_env(venv, a.warmup, a.steps, a.seed)
+            # the workers' phases: ms per control step of one env (mean over the workers); "rest" here is
+            # the vector step's wall time not spent in the mean worker's phases (IPC, waiting for the
+            # slowest worker, the ALCs in this process)
+            ph = PhaseProfiler.ms_per_step(tot, n)
+            ph["policy"] = round(1e3 * pol / a.steps, 3)
+            step_ms = 1e3 * wall / a.steps
+            ph["rest"] = round(step_ms - sum(v for k, v in ph.items()), 3)
+            ph["total"] = round(step_ms, 3)
+            runs.append((wall, (ph, _worker_step_split(times, step_ms, ph["policy"]))))
+        wall, (ph, split) = _median_run(runs)
         out["process"] = {"num_envs": npe, "steps_per_s": round(n / wall, 3),
                           "realtime_factor_aggregate": round(n * cfg.control_dt / wall, 3),
                           "realtime_factor_per_env": round(n * cfg.control_dt / wall / npe, 3),
                           "taichi_threads_per_worker": 1, "phases_ms": ph,
-                          "worker_step_ms": _worker_step_split(times, step_ms, ph["policy"])}
+                          "worker_step_ms": split}
+        if a.repeat > 1:
+            out["process"]["realtime_factor_aggregate_runs"] = [round(n * cfg.control_dt / w, 3) for w, _ in runs]
         _log("process:", out["process"])
         venv.close()
     vec = {k: out[k]["realtime_factor_aggregate"] for k in ("batched", "process") if k in out}
