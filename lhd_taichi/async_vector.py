@@ -50,6 +50,24 @@ def worker_environment():
                 os.environ[k] = v
 
 
+def pin_workers_enabled(num_envs: int) -> bool:
+    """Whether ProcessVectorEnv pins its workers, one to each allowed CPU: Linux, LHD_PIN_WORKERS not 0, and one worker
+    for each CPU this process may use (with fewer, pinned workers would crowd the first CPUs; with more, they would
+    share some). Measured (ninth sitting, `lhd bench env --set preset=train --modes process --repeat 3`, alternated):
+    see docs/lhd_taichi.md, section 9."""
+    env = os.environ.get("LHD_PIN_WORKERS", "1")
+    if env not in ("0", "1"):
+        raise ValueError(f"LHD_PIN_WORKERS must be 0 or 1, got {env!r}")
+    return env == "1" and hasattr(os, "sched_setaffinity") and len(os.sched_getaffinity(0)) == num_envs
+
+
+def pin_worker(index: int) -> None:
+    """Pin this (worker) process to the index-th CPU it may use (which core a worker runs on never changes what it
+    computes)."""
+    cpus = sorted(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, {cpus[index % len(cpus)]})
+
+
 class _SpacesOnlyWorld:
     """Just enough of the world protocol for MuckingEnv.__init__ (spaces, metadata): no soil, no PyBullet."""
     n_envs = 1
@@ -99,6 +117,10 @@ class WorkerMuckingEnv(MuckingEnv):
         measure of how long a vector step waits for its slowest worker."""
         return list(getattr(self, "_times", []))
 
+    def cpu_affinity(self) -> list:
+        """The CPUs this worker process may run on (one when ProcessVectorEnv pinned it)."""
+        return sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+
     def particle_count(self) -> int:
         return int(self.world.soil.particle_count(self.index)) if hasattr(self.world, "soil") else 0
 
@@ -107,13 +129,15 @@ class _EnvFactory:
     """Picklable env_fn: in a worker process the real env; in the parent process (AsyncVectorEnv's
     dummy env, for the spaces) a world-less one."""
 
-    def __init__(self, cfg: EnvConfig, seed: int | None, world_factory=None):
-        self.cfg, self.seed, self.world_factory = cfg, seed, world_factory
+    def __init__(self, cfg: EnvConfig, seed: int | None, world_factory=None, index: int = 0, pin: bool = False):
+        self.cfg, self.seed, self.world_factory, self.index, self.pin = cfg, seed, world_factory, index, pin
 
     def __call__(self):
         if multiprocessing.parent_process() is None:
             return MuckingEnv(self.cfg, world=_SpacesOnlyWorld())
         os.environ.update(WORKER_ENV)
+        if self.pin:
+            pin_worker(self.index)
         world = None if self.world_factory is None else self.world_factory(self.cfg)
         return WorkerMuckingEnv(self.cfg, world=world, seed=self.seed)
 
@@ -129,7 +153,9 @@ class ProcessVectorEnv(AsyncVectorEnv):
         if int(num_envs) < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         self.cfg = load_env_config(config, overrides)
-        fns = [_EnvFactory(self.cfg, None if seed is None else seed + i, world_factory) for i in range(int(num_envs))]
+        pin = pin_workers_enabled(int(num_envs))
+        fns = [_EnvFactory(self.cfg, None if seed is None else seed + i, world_factory, i, pin)
+               for i in range(int(num_envs))]
         with worker_environment():
             super().__init__(fns, shared_memory=shared_memory, copy=True, context=context,
                              autoreset_mode=AutoresetMode.SAME_STEP)

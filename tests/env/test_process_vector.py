@@ -35,6 +35,12 @@ def test_process_vector_env_plumbing_on_the_test_double():
         assert times.shape == (2, cfg.max_steps + 2) and np.all(times > 0)
         v.step(np.tile([0.5, 0.0, 0.0, 0.0], (2, 1)))  # not profiled: not kept
         assert np.array_equal(np.array(v.call("step_times")), times)
+        # one worker a CPU where there is one for each (LHD_PIN_WORKERS, default 1), else as the parent
+        import os
+        from lhd_taichi.async_vector import pin_workers_enabled
+        cpus = sorted(os.sched_getaffinity(0))
+        want = [[cpus[0]], [cpus[1 % len(cpus)]]] if pin_workers_enabled(2) else [cpus, cpus]
+        assert list(v.call("cpu_affinity")) == want
         rsl = RslRlVecEnv(v)
         td = rsl.get_observations()
         assert td["depth"].shape[0] == 2
@@ -102,3 +108,17 @@ def test_rsl_rl_adapter_over_process_env(venv):
             break
     else:
         pytest.fail("no loading ended")
+
+
+def test_worker_pinning_follows_its_setting(monkeypatch):
+    """Workers are pinned only with one for each allowed CPU and LHD_PIN_WORKERS not 0; a bad value is named."""
+    import os
+    from lhd_taichi.async_vector import pin_workers_enabled
+    n = len(os.sched_getaffinity(0))
+    monkeypatch.setenv("LHD_PIN_WORKERS", "1")
+    assert pin_workers_enabled(n) and not pin_workers_enabled(n + 1)
+    monkeypatch.setenv("LHD_PIN_WORKERS", "0")
+    assert not pin_workers_enabled(n)
+    monkeypatch.setenv("LHD_PIN_WORKERS", "yes")
+    with pytest.raises(ValueError, match="LHD_PIN_WORKERS must be 0 or 1"):
+        pin_workers_enabled(n)
