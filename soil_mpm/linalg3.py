@@ -159,24 +159,6 @@ def eigvals(A):
 
 
 @ti.func
-def eigvals_libm(A):
-    """eigvals with libm's acos and cos (before 24 Dec, ninth sitting; kept for comparison)."""
-    q = A.trace() / 3.0
-    p1 = A[0, 1] * A[0, 1] + A[0, 2] * A[0, 2] + A[1, 2] * A[1, 2]
-    p2 = (A[0, 0] - q) ** 2 + (A[1, 1] - q) ** 2 + (A[2, 2] - q) ** 2 + 2.0 * p1
-    out = ti.Vector([q, q, q])
-    if p2 > 1e-20 * (q * q) + 1e-30:
-        pp = ti.sqrt(p2 / 6.0)
-        B = (A - q * ti.Matrix.identity(ti.f32, 3)) / pp
-        r = ti.min(1.0, ti.max(-1.0, 0.5 * B.determinant()))
-        phi = ti.acos(r) / 3.0
-        e1 = q + 2.0 * pp * ti.cos(phi)
-        e3 = q + 2.0 * pp * ti.cos(phi + 2.0943951023931953)
-        out = ti.Vector([e1, 3.0 * q - e1 - e3, e3])
-    return out
-
-
-@ti.func
 def sort3(w, Q):
     # sort eigenpairs descending (w[0] >= w[1] >= w[2])
     for _ in ti.static(range(2)):

@@ -329,11 +329,12 @@ def test_mohr_coulomb_return_mapping_lands_on_the_yield_surface(solver):
 
 
 def test_principal_stresses_without_libm_are_as_accurate_as_with_it(solver):
-    """`linalg3.eigvals` (inline acos / cos / sin polynomials) against float64 LAPACK, beside the libm version it
-    replaced: random symmetric stresses, a third with two principal stresses 1e-7..1e-1 apart (where the cubic's
-    f32 rounding dominates), and the inline acos itself on [-1, 1]."""
+    """`linalg3.eigvals` (inline acos / cos / sin polynomials since the ninth sitting) against float64 LAPACK:
+    random symmetric stresses, a third with two principal stresses 1e-7..1e-1 apart (where the cubic's f32 rounding
+    dominates), and the inline acos itself on [-1, 1]. The bounds are libm's version's errors on these matrices
+    (max 2.52e-4, mean 9.66e-6 of the largest principal stress; the inline one gave the same) with a margin."""
     import taichi as ti
-    from soil_mpm.linalg3 import acos_poly, eigvals, eigvals_libm
+    from soil_mpm.linalg3 import acos_poly, eigvals
     rng = np.random.default_rng(3)
     N = 30000
     R = np.linalg.qr(rng.normal(size=(N, 3, 3)))[0]
@@ -344,7 +345,7 @@ def test_principal_stresses_without_libm_are_as_accurate_as_with_it(solver):
     ev[k == 2, 2] = ev[k == 2, 1] * (1 + g[k == 2])
     M = np.einsum("nij,nj,nkj->nik", R, ev, R).astype(np.float32)
     A = ti.Matrix.field(3, 3, ti.f32, shape=N)
-    o_new, o_old = ti.Vector.field(3, ti.f32, shape=N), ti.Vector.field(3, ti.f32, shape=N)
+    out = ti.Vector.field(3, ti.f32, shape=N)
     xs, ya = ti.field(ti.f32, shape=N), ti.field(ti.f32, shape=N)
     A.from_numpy(M)
     x = np.linspace(-1.0, 1.0, N).astype(np.float32)
@@ -353,19 +354,16 @@ def test_principal_stresses_without_libm_are_as_accurate_as_with_it(solver):
     @ti.kernel
     def run():
         for i in range(N):
-            o_new[i] = eigvals(A[i])
-            o_old[i] = eigvals_libm(A[i])
+            out[i] = eigvals(A[i])
             ya[i] = acos_poly(xs[i])
 
     run()
     ref = np.sort(np.linalg.eigvalsh(M.astype(np.float64)), axis=1)[:, ::-1]
     scale = np.abs(ref).max(axis=1, keepdims=True)
-    err_new = np.abs(o_new.to_numpy() - ref) / scale
-    err_old = np.abs(o_old.to_numpy() - ref) / scale
-    print(f"max relative error: inline {err_new.max():.3g}, libm {err_old.max():.3g}; mean {err_new.mean():.3g} / "
-          f"{err_old.mean():.3g}")
-    assert err_new.max() < 1e-3 and err_new.mean() < 1.1 * err_old.mean() + 1e-9
-    assert np.all(np.diff(o_new.to_numpy(), axis=1) <= 1e-6 * scale)  # descending
+    err = np.abs(out.to_numpy() - ref) / scale
+    print(f"max relative error {err.max():.3g}, mean {err.mean():.3g}")
+    assert err.max() < 3e-4 and err.mean() < 1.1e-5
+    assert np.all(np.diff(out.to_numpy(), axis=1) <= 1e-6 * scale)  # descending
     assert np.abs(ya.to_numpy() - np.arccos(x.astype(np.float64))).max() < 1e-6
 
 
