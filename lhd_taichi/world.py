@@ -293,17 +293,10 @@ class CoupledWorld:
         return x
 
     def _remove_particles(self, i: int, mask: np.ndarray) -> float:
-        """Remove env i's particles where mask (the bucket's contents, dumped): like
-        `MPMSolver.remove_particles`, but with the remaining particles clamped inside the domain
-        first (remove_particles re-checks them strictly and fails on wall-touching ones)."""
-        d = self.soil.export(i)
-        keep = ~mask
-        removed = float(mask.sum()) * self.soil.particle_mass(i)
-        rm = self.soil.removed_mass.copy()
-        self.soil.set_particles(i, self._clamp_inside(d["x"][keep]), d["v"][keep], d["stress"][keep], d["J"][keep],
-                                d["C"][keep], d["state"][keep])
-        rm[i] += removed
-        self.soil.removed_mass = rm
+        """Remove env i's particles where mask (the bucket's contents, dumped): `MPMSolver.remove_particles`, with
+        the remaining particles clamped inside the domain (the solver's full path re-checks them strictly and fails
+        on wall-touching ones)."""
+        removed = self.soil.remove_particles(i, mask, x=self._clamp_inside(self._positions(i)))
         self._invalidate()  # the cached positions/masks are of the particles before the removal
         return removed
 

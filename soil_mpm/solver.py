@@ -988,19 +988,46 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin, StepMixin):
     def particle_count(self, env: int | None = None) -> int:
         return int(sum(self._n_host) if env is None else self._n_host[self._check_env(env)])
 
-    def remove_particles(self, env: int, mask: np.ndarray) -> float:
+    def remove_particles(self, env: int, mask: np.ndarray, x: np.ndarray | None = None) -> float:
         """Explicitly remove env's particles where mask (n,) is True (e.g. the material dumped
-        from a bucket). Returns the removed mass (kg), also added to ``removed_mass[env]``."""
+        from a bucket). Returns the removed mass (kg), also added to ``removed_mass[env]``.
+
+        ``x`` (n, 3), optional: new positions for the particles kept (the coupled world clamps the ones touching a
+        wall inside the domain); a terrain particle's must be its own, or the call falls back to ``set_particles``.
+        The state left is the one ``set_particles`` with the kept particles' arrays would leave, to the bit (its
+        static grid, active list, merge timers, grid-speed record; the next check substep visits every column), but
+        it is built in place: the removed terrain particles take back the fixed-point integers they added to the
+        static grid and the kept ones move down their rows, instead of a rebuild of the static grid from every
+        terrain particle (a dump at a loading's end: 22 ms of 42 on the train pile, ninth sitting)."""
         env = self._check_env(env)
-        d = self.export(env)
+        n = self._n_host[env]
         mask = np.asarray(mask, dtype=bool)
-        if mask.shape != (len(d["x"]),):
-            raise ValueError(f"remove_particles: mask must have shape ({len(d['x'])},), got {mask.shape}")
-        keep = ~mask
+        if mask.shape != (n,):
+            raise ValueError(f"remove_particles: mask must have shape ({n},), got {mask.shape}")
         removed = float(mask.sum()) * self.particle_mass(env)
         rm = self.removed_mass.copy()
-        self.set_particles(env, d["x"][keep], d["v"][keep], d["stress"][keep], d["J"][keep], d["C"][keep],
-                           d["state"][keep])
+        x_old = self.positions(env)
+        if x is None:
+            x_new = x_old
+        else:
+            x_new = np.asarray(x, dtype=np.float64)
+            if x_new.shape != (n, 3) or not np.all(np.isfinite(x_new)):
+                raise ValueError(f"remove_particles: x must be a finite ({n}, 3) array, got shape {x_new.shape}")
+        moved = np.any(x_new.astype(np.float32) != x_old.astype(np.float32), axis=1) & ~mask
+        state = self.state.to_numpy()[env, :n]
+        if np.any(moved & (state == ASLEEP)) or np.any(~self.inside_domain(x_new[moved])):
+            d = self.export(env)  # a terrain particle moved, or a move leaves the domain: the full path checks it
+            keep = ~mask
+            self.set_particles(env, x_new[keep], d["v"][keep], d["stress"][keep], d["J"][keep], d["C"][keep],
+                               d["state"][keep])
+        else:
+            keep = np.ascontiguousarray(~mask, dtype=np.int32)
+            self.k_remove_rows(env, n, keep, np.ascontiguousarray(x_new, dtype=np.float32))
+            m = int(keep.sum())
+            self._n_host[env] = m
+            self.nmax_part[None] = max(self._n_host)
+            self._vmax[env] = 0.0
+            self.reset_errors(env)
         self.removed_mass = rm
         self.removed_mass[env] += removed
         return removed

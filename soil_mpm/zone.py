@@ -230,6 +230,43 @@ class ZoneMixin:
         self._f_compact()
 
     @ti.kernel
+    def k_remove_rows(self, e: ti.i32, n: ti.i32, keep: ti.types.ndarray(), x: ti.types.ndarray()):
+        """Env e's particles with keep[p] == 0 removed in place (MPMSolver.remove_particles): a removed terrain
+        particle takes its integers back from the static grid, the kept ones move down their rows (in order: a row is
+        written only after its own particle was read) with positions x (a terrain particle's unchanged) and the row
+        fields of a `set_particles` (merge timer 0, an about-to-merge or failed particle active); then the block boxes
+        from the terrain and the active list, and every column checked once, as after `k_terrain_rebuild`."""
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            m = 0
+            for p in range(n):
+                if keep[p] == 0:
+                    if self.state[e, p] == ASLEEP:
+                        self._static_add(e, p, -1)
+                else:
+                    st = self.state[e, p]
+                    if st == WANT_SLEEP or st == FAILED:
+                        st = ACTIVE
+                    self.x[e, m] = ti.Vector([x[p, 0], x[p, 1], x[p, 2]])
+                    self.v[e, m] = self.v[e, p]
+                    self.C[e, m] = self.C[e, p]
+                    self.sig[e, m] = self.sig[e, p]
+                    self.J[e, m] = self.J[e, p]
+                    self.state[e, m] = st
+                    self.calm[e, m] = 0.0
+                    m += 1
+            self.n_part[e] = m
+            for b in range(self.blo.shape[1]):
+                self.blo[e, b] = ti.Vector([EMPTY, EMPTY, EMPTY])
+                self.bhi[e, b] = ti.Vector([-EMPTY, -EMPTY, -EMPTY])
+            for p in range(m):
+                if self.state[e, p] == ASLEEP:
+                    self._block_grow(e, p)
+            self.changed[e] = 1
+            self.full_check[e] = 1
+            self._compact_all()
+
+    @ti.kernel
     def k_set_state(self, e: ti.i32, frm: ti.i32, to: ti.i32):
         """Every particle of env e in state `frm` (ACTIVE also takes WANT_SLEEP) goes to `to`;
         the caller rebuilds the terrain grid."""

@@ -214,3 +214,58 @@ def test_column_tops_on_the_device_equal_numpy_over_terrain_and_active_soil(fres
         s.column_tops(0, x0, y0, 0.0, nx, ny)
     with pytest.raises(ValueError, match="NaN"):
         s.column_tops(0, np.nan, y0, dxc, nx, ny)
+
+
+def _full_path_remove(s, e, mask, x):
+    """remove_particles' reference: the kept particles' arrays back through set_particles (the path before 24 Dec)."""
+    d = s.export(e)
+    keep = ~mask
+    rm = s.removed_mass.copy()
+    s.set_particles(e, x[keep], d["v"][keep], d["stress"][keep], d["J"][keep], d["C"][keep], d["state"][keep])
+    rm[e] += float(mask.sum()) * s.particle_mass(e)
+    s.removed_mass = rm
+
+
+STATE_FIELDS = ("x", "v", "C", "sig", "J", "state", "calm", "n_part", "alist", "n_act", "changed", "full_check",
+                "blo", "bhi", "sm", "sf")
+
+
+@pytest.mark.parametrize("move_terrain", [False, True])
+def test_removal_in_place_leaves_the_state_set_particles_leaves(fresh, block, move_terrain):
+    """`remove_particles` in place (the removed terrain's integers taken back from the static grid, the kept rows
+    moved down) against the kept particles put back through `set_particles` (a full rebuild of the static grid): the
+    same state to the bit, active and terrain particles removed, an active particle moved by `x`; and again 20 steps
+    later. Moving a terrain particle takes the full path (the same state either way)."""
+    s = fresh
+    _settled_bed(s, block)
+    b = make_bucket(width=1.2, depth=0.8, height=0.6, thickness=0.05)
+    s.set_tool_geometry(b)
+    s.set_tool_state([0.9, 0.0, 0.06], [0, 0, 0, 1], [1.2, 0, 0], env=0)
+    for _ in range(16):
+        s.step(1.0 / 64)
+    d = s.export(0)
+    st, x = d["state"], d["x"]
+    box = (x[:, 0] > 1.5) & (x[:, 0] < 2.2) & (x[:, 1] > -0.4) & (x[:, 1] < 0.4)
+    mask = box & (x[:, 2] > 0.25)
+    assert (mask & (st == 0)).sum() > 20 and (mask & (st == ASLEEP)).sum() > 20, "the cut takes no active or terrain"
+    x_new = x.copy()
+    mover = np.flatnonzero(~mask & (st == (ASLEEP if move_terrain else 0)))[0]
+    x_new[mover, 2] += 0.01
+    snap = s.env_snapshot(0)
+    clock = {k: s.__dict__[k] for k in ("_lead", "_substep_count", "_stamp", "time")}  # the solver's own, shared
+    results = []
+    for fn in (lambda: s.remove_particles(0, mask, x=x_new), lambda: _full_path_remove(s, 0, mask, x_new)):
+        s.restore_env(0, snap)
+        s.__dict__.update(clock)
+        fn()
+        after = {k: getattr(s, k).to_numpy()[0].copy() for k in STATE_FIELDS}
+        for _ in range(20):
+            s.step(1.0 / 64)
+        later = s.export(0)
+        results.append((after, later, float(s.removed_mass[0])))
+    (a1, l1, r1), (a2, l2, r2) = results
+    for k in STATE_FIELDS:
+        assert np.array_equal(a1[k], a2[k]), f"'{k}' differs right after the removal"
+    for k in ("x", "stress", "state", "J"):
+        assert np.array_equal(l1[k], l2[k]), f"'{k}' differs 20 steps later"
+    assert r1 == r2 > 0
