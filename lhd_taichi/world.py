@@ -137,6 +137,7 @@ class CoupledWorld:
         self.soil = pool.borrow(self.n_envs, max_p, self.soil_cfg, self.drift)
         self._soil_lent = True
         self.soil.set_tool_geometry(self.tool)
+        self.soil.compile_removal()  # a loading's dump removes soil: its kernel is compiled here, not in a loading
         self.p_spacing = np.asarray(self.soil.p_spacing, float)
         self._t = np.zeros(self.n_envs)
         self._m: list[Measurements | None] = [None] * self.n_envs

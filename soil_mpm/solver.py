@@ -988,6 +988,14 @@ class MPMSolver(BoundaryMixin, ZoneMixin, TransferMixin, StepMixin):
     def particle_count(self, env: int | None = None) -> int:
         return int(sum(self._n_host) if env is None else self._n_host[self._check_env(env)])
 
+    def compile_removal(self) -> None:
+        """Compile (or load from Taichi's offline cache) `remove_particles`' kernel now, with no effect: a caller that
+        dumps soil in the middle of timed work (the coupled world) calls it at setup, since the kernel's first call
+        otherwise compiles there (1.5 s for a new field layout, ninth sitting)."""
+        self.k_remove_rows(0, -1, np.zeros(1, np.int32), np.zeros((1, 3), np.float32))
+        self._fk_get_x(0, 0, np.zeros((1, 3), np.float32))  # and the reads it makes (of no particle here)
+        self.state.to_numpy()
+
     def remove_particles(self, env: int, mask: np.ndarray, x: np.ndarray | None = None) -> float:
         """Explicitly remove env's particles where mask (n,) is True (e.g. the material dumped
         from a bucket). Returns the removed mass (kg), also added to ``removed_mass[env]``.

@@ -235,9 +235,10 @@ class ZoneMixin:
         particle takes its integers back from the static grid, the kept ones move down their rows (in order: a row is
         written only after its own particle was read) with positions x (a terrain particle's unchanged) and the row
         fields of a `set_particles` (merge timer 0, an about-to-merge or failed particle active); then the block boxes
-        from the terrain and the active list, and every column checked once, as after `k_terrain_rebuild`."""
+        from the terrain and the active list, and every column checked once, as after `k_terrain_rebuild`. n < 0:
+        nothing (`MPMSolver.compile_removal`)."""
         ti.loop_config(serialize=True)
-        for _ in range(1):
+        for _ in range(ti.max(0, ti.min(n + 1, 1))):
             m = 0
             for p in range(n):
                 if keep[p] == 0:
