@@ -36,7 +36,8 @@ Solver (create ONE per process: each instance compiles its kernels)
         s.kinetic_energy(env); s.particle_count(env=None); s.active_count(env=None);
         s.mass_in_hull(env, hull_points_world); s.heightmap(env, x_range, y_range, res)
         -> (h, xc, yc); s.pile_edge(env, threshold=0.3) -> (yc, x_edge);
-        s.write_ply(env, path); s.remove_particles(env, mask) -> removed kg;
+        s.write_ply(env, path); s.remove_particles(env, mask, x=None) -> removed kg (in place; x: new
+        positions of the kept active particles); s.compile_removal() (its kernel compiled now);
         s.remove_in_hull(env, hull_points_world) -> removed kg (a loaded bucket must be
         emptied this way before its material leaves the domain: escaping is an error);
         s.lattice_points(lo, hi, rng=None, jitter=0.0) -> (n,3) on the particle lattice;
