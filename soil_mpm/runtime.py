@@ -63,8 +63,12 @@ def init(arch: str | None = None, threads: int | None = None, seed: int | None =
             if env_o not in ("0", "1"):
                 raise RuntimeConfigError(f"soil_mpm.runtime.init: LHD_TI_ADVANCED_OPT must be 0 or 1, got {env_o!r}")
             advanced_optimization = env_o == "1"
+        # the offline cache's cap: Taichi's default 100 MB is about what the suite and the benches compile, and past
+        # it an LRU clean-up evicts a quarter of the kernels at every exit (ninth sitting: the dump's kernel compiled
+        # again, 1.5-1.9 s, in consecutive processes with the same field layout, the cache at 91-105 MB)
         kw = dict(arch=archs[arch], random_seed=seed, debug=debug, default_fp=ti.f32,
-                  offline_cache=True, log_level=ti.WARN, advanced_optimization=bool(advanced_optimization))
+                  offline_cache=True, log_level=ti.WARN, advanced_optimization=bool(advanced_optimization),
+                  offline_cache_max_size_of_files=1 << 30)
         if arch == "cpu":
             kw["cpu_max_num_threads"] = threads
             # Taichi's CPU pass make_cpu_multithreading_loop cuts every range-for into contiguous chunks
