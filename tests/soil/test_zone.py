@@ -170,6 +170,16 @@ def test_the_activation_scan_skips_no_terrain_in_the_zone(fresh, block):
     assert inside_seen > 1000, "the zone held almost no soil: the test shows nothing"
 
 
+def _part_of_a_dig(s, block):
+    """The settled bed with a small bucket driven into it for 16 steps (terrain and active particles); its export."""
+    _settled_bed(s, block)
+    s.set_tool_geometry(make_bucket(width=1.2, depth=0.8, height=0.6, thickness=0.05))
+    s.set_tool_state([0.9, 0.0, 0.06], [0, 0, 0, 1], [1.2, 0, 0], env=0)
+    for _ in range(16):
+        s.step(1.0 / 64)
+    return s.export(0)
+
+
 def test_column_tops_on_the_device_equal_numpy_over_terrain_and_active_soil(fresh, block):
     """MPMSolver.column_tops (the coupled world's per-step heightmap and hull count): after part of a dig, with
     terrain and active particles, the count inside a rotated box region and the column tops of the particles outside
@@ -178,13 +188,7 @@ def test_column_tops_on_the_device_equal_numpy_over_terrain_and_active_soil(fres
     from soil_mpm.measure import hull_halfspaces
     from lhd_common.geometry import quat_to_matrix
     s = fresh
-    _settled_bed(s, block)
-    b = make_bucket(width=1.2, depth=0.8, height=0.6, thickness=0.05)
-    s.set_tool_geometry(b)
-    s.set_tool_state([0.9, 0.0, 0.06], [0, 0, 0, 1], [1.2, 0, 0], env=0)
-    for _ in range(16):
-        s.step(1.0 / 64)
-    d = s.export(0)
+    d = _part_of_a_dig(s, block)
     x = d["x"]
     assert 0 < int((d["state"] == ASLEEP).sum()) < len(x)  # both terrain and active particles
     half = np.array([0.5, 0.35, 0.3])
@@ -237,13 +241,7 @@ def test_removal_in_place_leaves_the_state_set_particles_leaves(fresh, block, mo
     same state to the bit, active and terrain particles removed, an active particle moved by `x`; and again 20 steps
     later. Moving a terrain particle takes the full path (the same state either way)."""
     s = fresh
-    _settled_bed(s, block)
-    b = make_bucket(width=1.2, depth=0.8, height=0.6, thickness=0.05)
-    s.set_tool_geometry(b)
-    s.set_tool_state([0.9, 0.0, 0.06], [0, 0, 0, 1], [1.2, 0, 0], env=0)
-    for _ in range(16):
-        s.step(1.0 / 64)
-    d = s.export(0)
+    d = _part_of_a_dig(s, block)
     st, x = d["state"], d["x"]
     box = (x[:, 0] > 1.5) & (x[:, 0] < 2.2) & (x[:, 1] > -0.4) & (x[:, 1] < 0.4)
     mask = box & (x[:, 2] > 0.25)
