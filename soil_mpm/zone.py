@@ -69,6 +69,16 @@ class ZoneMixin:
             ti.atomic_max(self.bhi[e, b][a], self.x[e, p][a])
 
     @ti.func
+    def _block_boxes(self, e):
+        """Env e's block boxes from scratch: each block's terrain particles' bounding box (empty without terrain)."""
+        for b in range(self.blo.shape[1]):
+            self.blo[e, b] = ti.Vector([EMPTY, EMPTY, EMPTY])
+            self.bhi[e, b] = ti.Vector([-EMPTY, -EMPTY, -EMPTY])
+        for p in range(self.n_part[e]):
+            if self.state[e, p] == ASLEEP:
+                self._block_grow(e, p)
+
+    @ti.func
     def _near_cbox(self, e, il, ih):
         """1 if the cells il..ih (x, y) meet the columns next to the check substep's visited ones (cbox)."""
         r = 0
@@ -218,13 +228,10 @@ class ZoneMixin:
         for i, j, k in ti.ndrange(self.NX, self.NY, self.NZ):
             self.sm[e, i, j, k] = 0
             self.sf[e, i, j, k] = ti.Vector([0, 0, 0], ti.i64)
-        for b in range(self.blo.shape[1]):
-            self.blo[e, b] = ti.Vector([EMPTY, EMPTY, EMPTY])
-            self.bhi[e, b] = ti.Vector([-EMPTY, -EMPTY, -EMPTY])
         for p in range(self.n_part[e]):
             if self.state[e, p] == ASLEEP:
                 self._static_add(e, p, 1)
-                self._block_grow(e, p)
+        self._block_boxes(e)
         self.changed[e] = 1
         self.full_check[e] = 1
         self._f_compact()
@@ -257,12 +264,7 @@ class ZoneMixin:
                     self.calm[e, m] = 0.0
                     m += 1
             self.n_part[e] = m
-            for b in range(self.blo.shape[1]):
-                self.blo[e, b] = ti.Vector([EMPTY, EMPTY, EMPTY])
-                self.bhi[e, b] = ti.Vector([-EMPTY, -EMPTY, -EMPTY])
-            for p in range(m):
-                if self.state[e, p] == ASLEEP:
-                    self._block_grow(e, p)
+            self._block_boxes(e)
             self.changed[e] = 1
             self.full_check[e] = 1
             self._compact_all()
