@@ -6,6 +6,8 @@ observation (depth image, lidar, stacked scalars) rendered every step, at the en
 (`train_fast` since 18 Dec; `--set preset=train` for the 8-particle lattice).
 The loader drives into the pile under the ALC so that the soil near the bucket is awake (an
 idle world would flatter the figure). Piles are built (settled) and cached before timing.
+`host_start` / `host_end` (unless `--no-host-probe`): what the cores delivered before and after the modes
+(lhd_common/host.py); a vector mode's aggregate cannot pass one core's rate times `core_scaling`.
 
 bench alc: the ALC over `--piles` initial piles x `--loadings` consecutive loadings each
 (default 4 x 10 = 40): mean and std of mass [t], productivity [t/s], energy [MJ], position
@@ -135,6 +137,8 @@ def main_env(argv: list[str]) -> int:
                    help="time each mode's dig N times from the same start (the same work): its figures are then the "
                         "median run's and `*_runs` lists every run (default 1)")
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="EnvConfig overrides (dotted keys)")
+    p.add_argument("--no-host-probe", action="store_true",
+                   help="skip the host probe (lhd_common/host.py: what the cores deliver, before and after the modes)")
     a = p.parse_args(argv)
     if a.repeat < 1:
         p.error(f"--repeat must be >= 1, got {a.repeat}")
@@ -144,6 +148,10 @@ def main_env(argv: list[str]) -> int:
     cfg = load_env_config(a.config, _overrides(a.set))
     out = {"bench": "env", "preset": cfg.preset, "control_dt": cfg.control_dt,
            "depth": [cfg.ma_camera.height, cfg.ma_camera.width], **_cpu_info()}
+    if not a.no_host_probe:
+        from lhd_common.host import probe
+        out["host_start"] = probe()
+        _log("host:", out["host_start"])
     modes = [m.strip() for m in a.modes.split(",") if m.strip()]
     from .profiling import PhaseProfiler
     if "single" in modes:
@@ -217,6 +225,8 @@ def main_env(argv: list[str]) -> int:
     if vec:
         out["best_vector"] = max(vec, key=vec.get)
     out["load_avg_1m_end"] = round(os.getloadavg()[0], 2)
+    if not a.no_host_probe:
+        out["host_end"] = probe()
     print(json.dumps(out), flush=True)
     return 0
 

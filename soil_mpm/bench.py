@@ -12,6 +12,9 @@ Unless `--no-compare`, the same push is run again with the active zone off (ever
 simulated: the solver without terrain) and the JSON's `zone_off` entry gives its bucket mass,
 mean push force and realtime factor beside the zone's (`zone_vs_off`: ratios).
 
+Unless `--no-host-probe`, `host` gives what the cores delivered just after the runs (lhd_common/host.py: a fixed
+loop's ms on one core and `core_scaling`), since the project's VMs swing by 2x between spells at the same load.
+
 `--repeat N` times the same push N times, each from the same settled pile reloaded: `realtime_factor` is then the
 median of the N runs (`realtime_factor_runs` lists them), since on a shared machine one 1-second push varies by a
 third (docs/soil_mpm.md, "Measured"); the N runs compute the same thing, so their bucket masses must agree to the bit
@@ -173,6 +176,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="time the same push N times (the pile reloaded); realtime_factor is their median")
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                     help="soil config overrides (dotted keys, e.g. resolution.cfl=0.6 material.youngs_modulus=3e6)")
+    ap.add_argument("--no-host-probe", action="store_true",
+                    help="skip the host probe after the runs (lhd_common/host.py: what the cores deliver)")
     a = ap.parse_args(argv)
     from lhd_common.config import ConfigError, parse_overrides
     try:
@@ -192,6 +197,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if a.set:
         res["overrides"] = overrides
+    if not a.no_host_probe:
+        from lhd_common.host import probe
+        res["host"] = probe()
     print(json.dumps(res))
     sys.stdout.flush()
     return 0

@@ -1,4 +1,5 @@
 """The shared config loader and drift geometry."""
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -83,3 +84,30 @@ def test_box_part_bevel_needs_a_unit_normal_and_four_finite_values():
     for bad in ((0.0, 0.0, 2.0, 0.0), (0.0, 0.0, 1.0), (0.0, 0.0, 1.0, float("nan"))):
         with pytest.raises(ValueError, match="clip"):
             BoxPart((0, 0, 0), (1, 1, 1), clip=bad, name="lip")
+
+
+def test_host_probe_times_the_loop_alone_and_on_every_core(monkeypatch):
+    from lhd_common import host
+    # the arithmetic: medians over the rounds; the slowest of the k processes counts
+    calls = []
+
+    def fake_loops(k, n):
+        calls.append(k)
+        return [0.1] if k == 1 else [0.15, 0.2][:k] + [0.1] * (k - 2)
+
+    monkeypatch.setattr(host, "_cpus", lambda: 2)
+    monkeypatch.setattr(host, "_loops", fake_loops)
+    r = host.probe(rounds=3)
+    assert calls == [1, 2] * 3
+    assert r == {"cores": 2, "loop_ms_one": 100.0, "loop_ms_all": 200.0, "core_scaling": 1.0}
+    with pytest.raises(ValueError, match="rounds"):
+        host.probe(rounds=0)
+
+
+def test_host_probe_runs_real_loops():
+    from lhd_common import host
+    r = host.probe(rounds=3, n=500_000)
+    assert r["cores"] == (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count())
+    assert 0 < r["loop_ms_one"] < 5000 and r["loop_ms_all"] > 0
+    # k processes at once can give at most k cores' worth (a little more in timing noise)
+    assert 0 < r["core_scaling"] <= r["cores"] * 1.3
