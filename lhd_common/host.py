@@ -14,6 +14,8 @@ loops overlap. Costs about a second.
 """
 from __future__ import annotations
 
+import argparse
+import json
 import os
 import statistics
 import subprocess
@@ -71,3 +73,14 @@ def probe(rounds: int = 3, n: int = LOOP) -> dict:
     t1, tk = statistics.median(one), statistics.median(every)
     return {"cores": k, "loop_ms_one": round(1e3 * t1, 1), "loop_ms_all": round(1e3 * tk, 1),
             "core_scaling": round(k * t1 / tk, 2)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`lhd bench host`: the probe's JSON line (run it before and after a benchmark to see the host's spell)."""
+    ap = argparse.ArgumentParser(prog="lhd bench host", description=__doc__.splitlines()[0])
+    ap.add_argument("--rounds", type=int, default=3, help="alternations of one core and all cores (default 3)")
+    a = ap.parse_args(argv)
+    if a.rounds < 1:
+        ap.error(f"--rounds must be >= 1, got {a.rounds}")
+    print(json.dumps({"bench": "host", **probe(a.rounds), "load_avg_1min": round(os.getloadavg()[0], 2)}), flush=True)
+    return 0

@@ -24,6 +24,7 @@ BENCHES = {
     "vehicle": ("vehicle.bench:main", "PyBullet loader physics steps per second"),
     "env": ("lhd_taichi.bench:main_env", "coupled environment control steps per second"),
     "alc": ("lhd_taichi.bench:main_alc", "admittance controller loading metrics"),
+    "host": ("lhd_common.host:main", "what this machine's cores deliver now (a fixed loop on one core, then on all)"),
 }
 
 

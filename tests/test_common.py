@@ -111,3 +111,14 @@ def test_host_probe_runs_real_loops():
     assert 0 < r["loop_ms_one"] < 5000 and r["loop_ms_all"] > 0
     # k processes at once can give at most k cores' worth (a little more in timing noise)
     assert 0 < r["core_scaling"] <= r["cores"] * 1.3
+
+
+def test_lhd_bench_host_prints_the_probe_and_refuses_zero_rounds(capsys):
+    import json
+    from lhd_taichi.cli import main
+    assert main(["bench", "host", "--rounds", "1"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["bench"] == "host" and out["loop_ms_one"] > 0 and out["core_scaling"] > 0
+    with pytest.raises(SystemExit) as e:
+        main(["bench", "host", "--rounds", "0"])
+    assert e.value.code == 2 and "--rounds must be >= 1" in capsys.readouterr().err
