@@ -6,8 +6,9 @@ observation (depth image, lidar, stacked scalars) rendered every step, at the en
 (`train_fast` since 18 Dec; `--set preset=train` for the 8-particle lattice).
 The loader drives into the pile under the ALC so that the soil near the bucket is awake (an
 idle world would flatter the figure). Piles are built (settled) and cached before timing.
-`host_start` / `host_end` (unless `--no-host-probe`): what the cores delivered before and after the modes
-(lhd_common/host.py); a vector mode's aggregate cannot pass one core's rate times `core_scaling`.
+Unless `--no-host-probe`, each mode's `host_before` and the top-level `host_end` give what the cores delivered just
+before that mode and after the last (lhd_common/host.py): the machines swing between spells within a minute, and a
+vector mode's aggregate cannot pass what every core together gives (`loop_ms_all`).
 
 bench alc: the ALC over `--piles` initial piles x `--loadings` consecutive loadings each
 (default 4 x 10 = 40): mean and std of mass [t], productivity [t/s], energy [MJ], position
@@ -138,7 +139,7 @@ def main_env(argv: list[str]) -> int:
                         "median run's and `*_runs` lists every run (default 1)")
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="EnvConfig overrides (dotted keys)")
     p.add_argument("--no-host-probe", action="store_true",
-                   help="skip the host probe (lhd_common/host.py: what the cores deliver, before and after the modes)")
+                   help="skip the host probe (lhd_common/host.py: what the cores deliver, before each mode and after)")
     a = p.parse_args(argv)
     if a.repeat < 1:
         p.error(f"--repeat must be >= 1, got {a.repeat}")
@@ -148,15 +149,21 @@ def main_env(argv: list[str]) -> int:
     cfg = load_env_config(a.config, _overrides(a.set))
     out = {"bench": "env", "preset": cfg.preset, "control_dt": cfg.control_dt,
            "depth": [cfg.ma_camera.height, cfg.ma_camera.width], **_cpu_info()}
-    if not a.no_host_probe:
-        from lhd_common.host import probe
-        out["host_start"] = probe()
-        _log("host:", out["host_start"])
+    from lhd_common.host import probe
+
+    def host() -> dict | None:
+        if a.no_host_probe:
+            return None
+        h = probe()
+        _log("host:", h)
+        return h
     modes = [m.strip() for m in a.modes.split(",") if m.strip()]
     from .profiling import PhaseProfiler
+    host_before: dict = {}
     if "single" in modes:
         _log("building one environment (the first run settles and caches the piles) ...")
         env = MuckingEnv(cfg, seed=a.seed)
+        host_before["single"] = host()
         runs = []
         for _ in range(a.repeat):  # each from the same pile and seed: the same dig
             env.reset_pile(pile_shape="convex", seed=a.seed)
@@ -177,6 +184,7 @@ def main_env(argv: list[str]) -> int:
         env.close()
     if "batched" in modes and a.num_envs > 1:
         venv = MuckingVectorEnv(a.num_envs, cfg, seed=a.seed)
+        host_before["batched"] = host()
         runs = []
         for _ in range(a.repeat):
             for e in venv.envs:
@@ -198,6 +206,7 @@ def main_env(argv: list[str]) -> int:
         npe = a.process_envs or (os.cpu_count() or 1)
         _log(f"starting {npe} worker processes ...")
         venv = ProcessVectorEnv(npe, cfg, seed=a.seed)
+        host_before["process"] = host()
         runs = []
         for _ in range(a.repeat):
             venv.call("reset_pile", pile_shape="convex", seed=a.seed)
@@ -227,6 +236,9 @@ def main_env(argv: list[str]) -> int:
     out["load_avg_1m_end"] = round(os.getloadavg()[0], 2)
     if not a.no_host_probe:
         out["host_end"] = probe()
+    for m in ("single", "batched", "process"):
+        if m in out and host_before.get(m) is not None:
+            out[m]["host_before"] = host_before[m]
     print(json.dumps(out), flush=True)
     return 0
 

@@ -16,9 +16,9 @@ def test_repeat_reports_the_median_run_and_every_run(capsys):
     assert len(runs) == 3 and all(r > 0 for r in runs)
     assert s["realtime_factor"] == sorted(runs)[1]
     assert set(s["phases_ms"]) >= {"soil", "pybullet", "cameras", "total"}
-    # the host probe before and after the modes (lhd_common/host.py)
-    for key in ("host_start", "host_end"):
-        assert out[key]["core_scaling"] > 0 and out[key]["loop_ms_one"] > 0
+    # the host probe before each mode and after the last (lhd_common/host.py)
+    for h in (s["host_before"], out["host_end"]):
+        assert h["core_scaling"] > 0 and h["loop_ms_one"] > 0
 
 
 def test_a_bad_repeat_count_is_refused(capsys):

@@ -1,27 +1,50 @@
-"""Print the tenth sitting's series (docs/data/tenth/series*/): per point the host probe and the figures."""
+"""The tenth sitting's series (docs/data/tenth/series/, written by series.sh): per point the host probe before and
+the train preset's process mode (`host_before`, `host_end`) and the figures; then the points grouped by what the host delivered.
+
+A point counts as "two full cores" when both probes around the train preset's process run found every core at full speed together
+(loop_ms_all <= FULL_MS, the loop's time on one idle core in the fast spells being 64-83 ms)."""
 import glob
 import json
+import statistics
 import sys
 
-rows = []
-for f in sorted(glob.glob((sys.argv[1] if len(sys.argv) > 1 else "docs/data/tenth/series") + "/env_train_*.json")):
+FULL_MS = 90.0
+folder = sys.argv[1] if len(sys.argv) > 1 else "docs/data/tenth/series"
+
+
+def load(path):
     try:
-        d = json.load(open(f))
+        return json.load(open(path))
     except (OSError, ValueError):
+        return None
+
+
+groups = {"two full cores": [], "less": []}
+for f in sorted(glob.glob(folder + "/env_train_*.json")):
+    d = load(f)
+    if d is None or "host_end" not in d:
         continue
-    soil_f = f.replace("env_train_", "soil_")
-    try:
-        s = json.load(open(soil_f))
-    except OSError:
-        s = {}
-    hs, he = d.get("host_start", {}), d.get("host_end", {})
-    sh = s.get("host", {})
-    try:
-        fa = json.load(open(f.replace("env_train_", "env_fast_")))
-        fast = f"| fast single {fa['single']['realtime_factor']:5.2f} process {fa['process']['realtime_factor_aggregate']:5.2f} "
-    except (OSError, ValueError):
-        fast = ""
-    print(f"{f.split('_')[-1][:6]}  host scaling {hs.get('core_scaling')}/{he.get('core_scaling')}/{sh.get('core_scaling')} "
-          f"loop {hs.get('loop_ms_one')}/{he.get('loop_ms_one')} ms | single {d['single']['realtime_factor']:6.2f} "
-          f"process {d['process']['realtime_factor_aggregate']:6.2f} (worker {d['process']['worker_step_ms']['mean']:.1f} ms) "
-          f"{fast}| soil {s.get('realtime_factor', float('nan')):6.2f}  load {d['load_avg_1m_start']}")
+    fa = load(f.replace("env_train_", "env_fast_"))
+    so = load(f.replace("env_train_", "soil_"))
+    # the probe just before the process mode (points from 20:30 on; before: the one before the single mode) and after it
+    hs, he = d["process"].get("host_before", d.get("host_start")), d["host_end"]
+    row = {"train_single": d["single"]["realtime_factor"], "train_process": d["process"]["realtime_factor_aggregate"]}
+    if fa:
+        row.update(fast_single=fa["single"]["realtime_factor"], fast_process=fa["process"]["realtime_factor_aggregate"])
+    full = max(hs["loop_ms_all"], he["loop_ms_all"]) <= FULL_MS
+    groups["two full cores" if full else "less"].append(row)
+    fast = (f" | train_fast single {fa['single']['realtime_factor']:5.2f} process "
+            f"{fa['process']['realtime_factor_aggregate']:5.2f}") if fa else ""
+    soil = f" | soil {so['realtime_factor']:5.2f}" if so and "realtime_factor" in so else ""
+    print(f"{f.split('_')[-1][:6]}  host one {hs['loop_ms_one']:5.1f}/{he['loop_ms_one']:5.1f} all "
+          f"{hs['loop_ms_all']:5.1f}/{he['loop_ms_all']:5.1f} ms | train single {row['train_single']:5.2f} process "
+          f"{row['train_process']:5.2f} (worker {d['process']['worker_step_ms']['mean']:4.1f} ms){fast}{soil}"
+          f"  {'FULL' if full else ''}")
+print()
+for name, rows in groups.items():
+    if not rows:
+        continue
+    keys = [k for k in ("train_single", "train_process", "fast_single", "fast_process") if all(k in r for r in rows)]
+    parts = [f"{k} median {statistics.median(r[k] for r in rows):.2f} (min {min(r[k] for r in rows):.2f}, "
+             f"max {max(r[k] for r in rows):.2f})" for k in keys]
+    print(f"{name}: {len(rows)} points; " + "; ".join(parts))
