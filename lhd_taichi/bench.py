@@ -143,6 +143,18 @@ def main_env(argv: list[str]) -> int:
     a = p.parse_args(argv)
     if a.repeat < 1:
         p.error(f"--repeat must be >= 1, got {a.repeat}")
+    if a.steps < 1:
+        p.error(f"--steps must be >= 1, got {a.steps}")
+    if a.warmup < 0:
+        p.error(f"--warmup must be >= 0, got {a.warmup}")
+    if a.process_envs < 0:
+        p.error(f"--process-envs must be >= 1 (or 0: the CPU count), got {a.process_envs}")
+    modes = [m.strip() for m in a.modes.split(",") if m.strip()]
+    unknown = [m for m in modes if m not in ("single", "batched", "process")]
+    if unknown or not modes:
+        p.error(f"--modes: unknown mode(s) {unknown} (have single, batched, process)" if unknown else "--modes is empty")
+    if "batched" in modes and a.num_envs < 2:
+        p.error(f"--num-envs must be >= 2 for the batched mode, got {a.num_envs}")
     from .config import load_env_config
     from .envs import MuckingEnv
     from .vector import MuckingVectorEnv
@@ -157,7 +169,6 @@ def main_env(argv: list[str]) -> int:
         h = probe()
         _log("host:", h)
         return h
-    modes = [m.strip() for m in a.modes.split(",") if m.strip()]
     from .profiling import PhaseProfiler
     host_before: dict = {}
     if "single" in modes:
@@ -182,7 +193,7 @@ def main_env(argv: list[str]) -> int:
         out["single"]["pinned_workers"] = rt.get("pinned_workers", 0)  # soil_mpm/affinity.py
         _log("single:", out["single"])
         env.close()
-    if "batched" in modes and a.num_envs > 1:
+    if "batched" in modes:
         venv = MuckingVectorEnv(a.num_envs, cfg, seed=a.seed)
         host_before["batched"] = host()
         runs = []

@@ -109,8 +109,9 @@ def test_host_probe_runs_real_loops():
     r = host.probe(rounds=3, n=500_000)
     assert r["cores"] == (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count())
     assert 0 < r["loop_ms_one"] < 5000 and r["loop_ms_all"] > 0
-    # k processes at once can give at most k cores' worth (a little more in timing noise)
-    assert 0 < r["core_scaling"] <= r["cores"] * 1.3
+    # k processes at once give at most k cores' worth; the bound is loose because the suite's other worker may load a
+    # core during the one-core loops and not during the others
+    assert 0 < r["core_scaling"] <= r["cores"] * 2
 
 
 def test_lhd_bench_host_prints_the_probe_and_refuses_zero_rounds(capsys):

@@ -25,3 +25,17 @@ def test_a_bad_repeat_count_is_refused(capsys):
     with pytest.raises(SystemExit) as e:
         main_env(["--config", "env_test", "--repeat", "0"])
     assert e.value.code == 2 and "--repeat must be >= 1" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--steps", "0"], "--steps must be >= 1"),
+    (["--warmup", "-1"], "--warmup must be >= 0"),
+    (["--process-envs", "-1"], "--process-envs must be >= 1"),
+    (["--modes", "singel"], "unknown mode(s) ['singel']"),
+    (["--modes", ","], "--modes is empty"),
+    (["--num-envs", "1", "--modes", "batched"], "--num-envs must be >= 2 for the batched mode"),
+])
+def test_bad_arguments_are_named_before_any_world_is_built(capsys, args, message):
+    with pytest.raises(SystemExit) as e:
+        main_env(["--config", "env_test", "--no-host-probe", *args])
+    assert e.value.code == 2 and message in capsys.readouterr().err
