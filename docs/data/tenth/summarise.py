@@ -19,6 +19,21 @@ def load(path):
         return None
 
 
+def _minutes(hhmm):
+    h, m = hhmm.split(":")
+    return 60 * int(h) + int(m)
+
+
+# windows in which other work ran beside the series (perturbed.txt: "HH:MM-HH:MM why"): a point (about 2 min from
+# its stamp) that overlaps one is listed but left out of the groups
+windows = []
+try:
+    for line in open(folder + "/perturbed.txt"):
+        a, b = line.split()[0].split("-")
+        windows.append((_minutes(a), _minutes(b)))
+except OSError:
+    pass
+
 groups = {"two full cores": [], "less": []}
 for f in sorted(glob.glob(folder + "/env_train_*.json")):
     d = load(f)
@@ -32,14 +47,18 @@ for f in sorted(glob.glob(folder + "/env_train_*.json")):
     if fa:
         row.update(fast_single=fa["single"]["realtime_factor"], fast_process=fa["process"]["realtime_factor_aggregate"])
     full = max(hs["loop_ms_all"], he["loop_ms_all"]) <= FULL_MS
-    groups["two full cores" if full else "less"].append(row)
+    stamp = f.split("_")[-1][:6]
+    t0 = 60 * int(stamp[:2]) + int(stamp[2:4]) + int(stamp[4:6]) / 60.0
+    perturbed = any(t0 <= b and t0 + 2.0 >= a for a, b in windows)
+    if not perturbed:
+        groups["two full cores" if full else "less"].append(row)
     fast = (f" | train_fast single {fa['single']['realtime_factor']:5.2f} process "
             f"{fa['process']['realtime_factor_aggregate']:5.2f}") if fa else ""
     soil = f" | soil {so['realtime_factor']:5.2f}" if so and "realtime_factor" in so else ""
     print(f"{f.split('_')[-1][:6]}  host one {hs['loop_ms_one']:5.1f}/{he['loop_ms_one']:5.1f} all "
           f"{hs['loop_ms_all']:5.1f}/{he['loop_ms_all']:5.1f} ms | train single {row['train_single']:5.2f} process "
           f"{row['train_process']:5.2f} (worker {d['process']['worker_step_ms']['mean']:4.1f} ms){fast}{soil}"
-          f"  {'FULL' if full else ''}")
+          f"  {'FULL' if full else ''}{' (perturbed: left out)' if perturbed else ''}")
 print()
 for name, rows in groups.items():
     if not rows:
