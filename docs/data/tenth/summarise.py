@@ -46,6 +46,8 @@ for f in sorted(glob.glob(folder + "/env_train_*.json")):
     row = {"train_single": d["single"]["realtime_factor"], "train_process": d["process"]["realtime_factor_aggregate"]}
     if fa:
         row.update(fast_single=fa["single"]["realtime_factor"], fast_process=fa["process"]["realtime_factor_aggregate"])
+    if so and "realtime_factor" in so:
+        row["soil"] = so["realtime_factor"]
     full = max(hs["loop_ms_all"], he["loop_ms_all"]) <= FULL_MS
     stamp = f.split("_")[-1][:6]
     t0 = 60 * int(stamp[:2]) + int(stamp[2:4]) + int(stamp[4:6]) / 60.0
@@ -63,7 +65,9 @@ print()
 for name, rows in groups.items():
     if not rows:
         continue
-    keys = [k for k in ("train_single", "train_process", "fast_single", "fast_process") if all(k in r for r in rows)]
-    parts = [f"{k} median {statistics.median(r[k] for r in rows):.2f} (min {min(r[k] for r in rows):.2f}, "
-             f"max {max(r[k] for r in rows):.2f})" for k in keys]
+    parts = []
+    for k in ("train_single", "train_process", "fast_single", "fast_process", "soil"):
+        v = [r[k] for r in rows if k in r]
+        if v:
+            parts.append(f"{k} median {statistics.median(v):.2f} (min {min(v):.2f}, max {max(v):.2f}, {len(v)} points)")
     print(f"{name}: {len(rows)} points; " + "; ".join(parts))
