@@ -163,18 +163,18 @@ def main_env(argv: list[str]) -> int:
            "depth": [cfg.ma_camera.height, cfg.ma_camera.width], **_cpu_info()}
     from lhd_common.host import probe
 
-    def host() -> dict | None:
+    def host_before() -> dict:
+        """The host probe's reading for the mode about to be timed ({} with --no-host-probe)."""
         if a.no_host_probe:
-            return None
+            return {}
         h = probe()
         _log("host:", h)
-        return h
+        return {"host_before": h}
     from .profiling import PhaseProfiler
-    host_before: dict = {}
     if "single" in modes:
         _log("building one environment (the first run settles and caches the piles) ...")
         env = MuckingEnv(cfg, seed=a.seed)
-        host_before["single"] = host()
+        hb = host_before()
         runs = []
         for _ in range(a.repeat):  # each from the same pile and seed: the same dig
             env.reset_pile(pile_shape="convex", seed=a.seed)
@@ -185,6 +185,7 @@ def main_env(argv: list[str]) -> int:
                          "particles": int(env.world.soil.particle_count(0)),
                          "substeps_per_control": env.world.last_substeps,
                          "phases_ms": phases}
+        out["single"].update(hb)
         if a.repeat > 1:
             out["single"]["realtime_factor_runs"] = [round(n * cfg.control_dt / w, 3) for w, _ in runs]
         from soil_mpm import runtime
@@ -195,7 +196,7 @@ def main_env(argv: list[str]) -> int:
         env.close()
     if "batched" in modes:
         venv = MuckingVectorEnv(a.num_envs, cfg, seed=a.seed)
-        host_before["batched"] = host()
+        hb = host_before()
         runs = []
         for _ in range(a.repeat):
             for e in venv.envs:
@@ -208,6 +209,7 @@ def main_env(argv: list[str]) -> int:
                           "realtime_factor_per_env": round(n * cfg.control_dt / wall / a.num_envs, 3),
                           # per vector step (all num_envs envs advance together)
                           "phases_ms": phases}
+        out["batched"].update(hb)
         if a.repeat > 1:
             out["batched"]["realtime_factor_aggregate_runs"] = [round(n * cfg.control_dt / w, 3) for w, _ in runs]
         _log("batched:", out["batched"])
@@ -217,7 +219,7 @@ def main_env(argv: list[str]) -> int:
         npe = a.process_envs or (os.cpu_count() or 1)
         _log(f"starting {npe} worker processes ...")
         venv = ProcessVectorEnv(npe, cfg, seed=a.seed)
-        host_before["process"] = host()
+        hb = host_before()
         runs = []
         for _ in range(a.repeat):
             venv.call("reset_pile", pile_shape="convex", seed=a.seed)
@@ -237,6 +239,7 @@ def main_env(argv: list[str]) -> int:
                           "realtime_factor_per_env": round(n * cfg.control_dt / wall / npe, 3),
                           "taichi_threads_per_worker": 1, "phases_ms": ph,
                           "worker_step_ms": split}
+        out["process"].update(hb)
         if a.repeat > 1:
             out["process"]["realtime_factor_aggregate_runs"] = [round(n * cfg.control_dt / w, 3) for w, _ in runs]
         _log("process:", out["process"])
@@ -247,9 +250,6 @@ def main_env(argv: list[str]) -> int:
     out["load_avg_1m_end"] = round(os.getloadavg()[0], 2)
     if not a.no_host_probe:
         out["host_end"] = probe()
-    for m in ("single", "batched", "process"):
-        if m in out and host_before.get(m) is not None:
-            out[m]["host_before"] = host_before[m]
     print(json.dumps(out), flush=True)
     return 0
 
